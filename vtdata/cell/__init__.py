@@ -1,0 +1,1 @@
+"""The simulated work cell: scene, controller, reward, environment."""

@@ -1,0 +1,138 @@
+"""Operational-space impedance control of the iiwa, as in Lee et al. (2019).
+
+The policy commands a Cartesian displacement at 20 Hz. `LinearTrajectory`
+upsamples it to the 200 Hz controller: position, velocity and acceleration
+along a straight line from the previous goal to the new one. The controller
+turns each trajectory point into joint torques:
+
+    a_u = a_des - kp (x - x_des) - kv (v - v_des)        (task-space acceleration, 6-D)
+    F   = Lambda a_u                                      (Lambda = (J M^-1 J^T)^-1)
+    tau = J^T F + c(q, qdot) + N^T M (kp_n (q0 - q) - kv_n qdot)
+
+with c the gravity and Coriolis forces (MuJoCo's qfrc_bias) and N the dynamically
+consistent null-space projector, which holds the elbow near a posture q0 without
+disturbing the tip. Orientation is held at a fixed target. Gains are accelerations
+per metre (1/s^2); the stiffness the tip feels is Lambda kp.
+
+Call `torque` when MuJoCo's position- and velocity-dependent quantities match the
+state (after mj_step1, or mj_forward), as mujoco.md recommends.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ImpedanceGains:
+    """Controller gains. kv = 2 zeta sqrt(kp) (critical damping for zeta = 1)."""
+
+    kp_pos: float = 1500.0  # 1/s^2, translation
+    kp_rot: float = 1500.0  # 1/s^2, rotation
+    kp_null: float = 20.0  # 1/s^2, posture in the null space
+    damping_ratio: float = 1.0
+    null_damping_ratio: float = 1.0
+
+    @property
+    def kv_pos(self) -> float:
+        return 2.0 * self.damping_ratio * np.sqrt(self.kp_pos)
+
+    @property
+    def kv_rot(self) -> float:
+        return 2.0 * self.damping_ratio * np.sqrt(self.kp_rot)
+
+    @property
+    def kv_null(self) -> float:
+        return 2.0 * self.null_damping_ratio * np.sqrt(self.kp_null)
+
+
+class OperationalSpaceController:
+    """Torques that make a site track a Cartesian position while holding an orientation."""
+
+    def __init__(self, model: mujoco.MjModel, site: str, gains: ImpedanceGains, posture: np.ndarray):
+        self.model = model
+        self.site_id = model.site(site).id
+        self.gains = gains
+        self.posture = np.asarray(posture, dtype=float).copy()
+        nv = model.nv
+        self._jac = np.zeros((6, nv))
+        self._jac_minv = np.zeros((6, nv))
+        self._quat = np.zeros(4)
+        self._rot_err = np.zeros(3)
+        self._rot_des = np.zeros(9)
+        self._m_vec = np.zeros(nv)
+        self._eye = np.eye(nv)
+        self.torque_low = model.actuator_ctrlrange[:, 0].copy()
+        self.torque_high = model.actuator_ctrlrange[:, 1].copy()
+
+    def torque(self, data: mujoco.MjData, x_des, v_des, a_des, quat_des) -> np.ndarray:
+        """Joint torques (N m, clipped to the actuator limits) for one control tick.
+
+        x_des, v_des, a_des: tip position (m), velocity (m/s), acceleration (m/s^2), world frame.
+        quat_des: tip orientation (w, x, y, z), world frame.
+        """
+        m, g = self.model, self.gains
+        jac = self._jac
+        mujoco.mj_jacSite(m, data, jac[:3], jac[3:], self.site_id)
+        # J M^-1, row by row (M is symmetric): Lambda^-1 = J M^-1 J^T.
+        mujoco.mj_solveM(m, data, self._jac_minv, jac)
+        lam_inv = self._jac_minv @ jac.T
+        lam = _inverse_or_pinv(lam_inv)
+
+        x = data.site_xpos[self.site_id]
+        twist = jac @ data.qvel
+        quat_des = np.asarray(quat_des, dtype=float)
+        mujoco.mju_mat2Quat(self._quat, data.site_xmat[self.site_id])
+        # Rotation taking the target to the current orientation: mju_subQuat gives it
+        # in the target's frame; rotate it into the world.
+        mujoco.mju_subQuat(self._rot_err, self._quat, quat_des)
+        mujoco.mju_quat2Mat(self._rot_des, quat_des)
+        rot_err_world = self._rot_des.reshape(3, 3) @ self._rot_err
+
+        a_u = np.empty(6)
+        a_u[:3] = a_des - g.kp_pos * (x - x_des) - g.kv_pos * (twist[:3] - v_des)
+        a_u[3:] = -g.kp_rot * rot_err_world - g.kv_rot * twist[3:]
+        tau = jac.T @ (lam @ a_u) + data.qfrc_bias
+
+        # Null-space posture: N^T = I - J^T Jbar^T with Jbar = M^-1 J^T Lambda.
+        q = data.qpos[: m.nv]
+        mujoco.mj_mulM(m, data, self._m_vec, g.kp_null * (self.posture - q) - g.kv_null * data.qvel)
+        jbar_t = lam @ self._jac_minv  # (M^-1 J^T Lambda)^T
+        tau += self._m_vec - jac.T @ (jbar_t @ self._m_vec)
+        return np.clip(tau, self.torque_low, self.torque_high)
+
+
+def _inverse_or_pinv(a: np.ndarray, max_gain: float = 1e6) -> np.ndarray:
+    """Inverse of a small SPD matrix, falling back to a pseudo-inverse near singularities.
+
+    Near a singularity Lambda blows up; an entry above `max_gain` (kg or kg m^2)
+    switches to the pseudo-inverse, which drops the singular direction.
+    """
+    try:
+        inv = np.linalg.inv(a)
+        if np.abs(inv).max() < max_gain:
+            return inv
+    except np.linalg.LinAlgError:
+        pass
+    return np.linalg.pinv(a, rcond=1e-6)
+
+
+class LinearTrajectory:
+    """Straight-line upsampling of one 20 Hz displacement into controller ticks.
+
+    From `start` to `goal` over `duration` seconds at constant velocity;
+    `point(t)` gives (x, v, a) at time t in [0, duration].
+    """
+
+    def __init__(self, start: np.ndarray, goal: np.ndarray, duration: float):
+        self.start = np.asarray(start, dtype=float).copy()
+        self.goal = np.asarray(goal, dtype=float).copy()
+        self.duration = duration
+        self.velocity = (self.goal - self.start) / duration
+
+    def point(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        s = min(max(t / self.duration, 0.0), 1.0)
+        return self.start + s * (self.goal - self.start), self.velocity, np.zeros(3)

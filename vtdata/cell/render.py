@@ -1,0 +1,62 @@
+"""Headless offscreen rendering of one fixed camera: RGB and metric depth from a single pass.
+
+MuJoCo picks the GL backend from MUJOCO_GL when it is first imported; vtdata
+sets it to "egl" unless the user chose one (see vtdata/__init__.py).
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+
+class CameraRenderer:
+    """Renders `camera` at size x size pixels; one render gives both RGB (uint8) and depth (m).
+
+    Depth is the distance along the camera's optical axis, as MuJoCo reports it.
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera: str, size: int):
+        self.model = model
+        self.size = size
+        self._gl = mujoco.GLContext(size, size)
+        self._gl.make_current()
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._scene = mujoco.MjvScene(model, maxgeom=500)
+        self._option = mujoco.MjvOption()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = model.camera(camera).id
+        self._viewport = mujoco.MjrRect(0, 0, size, size)
+        self._rgb = np.zeros((size, size, 3), dtype=np.uint8)
+        self._depth = np.zeros((size, size), dtype=np.float32)
+        extent = model.stat.extent
+        self._near = model.vis.map.znear * extent
+        self._far = model.vis.map.zfar * extent
+
+    def render(self, data: mujoco.MjData) -> tuple[np.ndarray, np.ndarray]:
+        """(rgb (H, W, 3) uint8, depth (H, W) float32 metres), rows top to bottom."""
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_render(self._viewport, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, self._depth, self._viewport, self._context)
+        # OpenGL's rows run bottom to top; the depth buffer holds z in [0, 1] (non-linear).
+        rgb = self._rgb[::-1].copy()
+        z = self._depth[::-1]
+        depth = (self._near / (1.0 - z * (1.0 - self._near / self._far))).astype(np.float32)
+        return rgb, depth
+
+    def intrinsics(self) -> np.ndarray:
+        """3 x 3 pinhole matrix in pixels: f = (H/2) / tan(fovy/2), principal point at the centre."""
+        fovy = np.deg2rad(self.model.cam_fovy[self._camera.fixedcamid])
+        f = (self.size / 2) / np.tan(fovy / 2)
+        c = self.size / 2
+        return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._context.free()
+            self._gl.free()
+            self._gl = None

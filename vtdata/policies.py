@@ -1,0 +1,161 @@
+"""Scripted policies that drive the cell to make data: `random` and `heuristic`.
+
+A policy is reset once per episode with the episode's random generator and the
+env's first `info`, then maps (observation, info) to an action: a tip
+displacement in metres (world frame) within the env's max_displacement.
+Both read only the observation plus the hole position that `info` reports
+(the simulator's ground truth, standing in for perception of the box pose);
+the heuristic adds its own perception error to it.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+POLICY_NAMES = ("random", "heuristic")
+
+
+@dataclass(frozen=True)
+class RandomPolicyConfig:
+    """Bounded random displacements with a drift towards the box, so that episodes make contact."""
+
+    bias: float = 0.35  # share of each step that points at the hole (0: pure noise)
+    smoothing: float = 0.6  # AR(1) coefficient of the noise: motions persist for a few steps
+
+
+class RandomPolicy:
+    def __init__(self, max_displacement: float, config: RandomPolicyConfig = RandomPolicyConfig()):
+        self.max_displacement = max_displacement
+        self.config = config
+        self._noise = np.zeros(3)
+        self._rng = np.random.default_rng(0)
+        self._aim = np.zeros(3)
+
+    def reset(self, rng: np.random.Generator, info: dict) -> None:
+        self._rng = rng
+        self._noise = np.zeros(3)
+        # Aim somewhere on the box's top, not only at the hole: contact everywhere.
+        self._aim = np.asarray(info["hole_pos"], float) + np.r_[rng.uniform(-0.03, 0.03, 2), 0.0]
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        c, d = self.config, self.max_displacement
+        tip = obs["proprio"][:3].astype(float)
+        self._noise = c.smoothing * self._noise + (1 - c.smoothing) * self._rng.uniform(-d, d, 3) * 2.0
+        to_aim = self._aim - tip
+        pull = to_aim / max(np.linalg.norm(to_aim), 1e-9) * d
+        action = (1 - c.bias) * self._noise + c.bias * pull
+        return np.clip(action, -d, d)
+
+
+class Phase(enum.Enum):
+    APPROACH = "approach"  # move above the (perceived) hole
+    DESCEND = "descend"  # go down until contact or until the tip is in the hole
+    SEARCH = "search"  # pressed on the box top: spiral around the perceived hole
+    INSERT = "insert"  # in the hole: push down, let the walls guide x and y
+
+
+@dataclass(frozen=True)
+class HeuristicConfig:
+    """Tuning of the scripted inserter (m, N)."""
+
+    perception_noise: float = 0.001  # m, std of the error in the perceived hole position (x, y)
+    hover: float = 0.02  # m, height above the hole's mouth to align at
+    align_tolerance: float = 0.0015  # m, xy error to start descending
+    descend_speed: float = 0.004  # m per step
+    contact_force: float = 3.0  # N, |F_z| that means the peg is on something
+    press_depth: float = 0.0015  # m, goal below the tip while searching (about 7 N)
+    spiral_pitch: float = 0.0003  # m, radius gained per turn (< the clearance it must find)
+    spiral_step: float = 0.0007  # m, arc length per step
+    spiral_max_radius: float = 0.006  # m, restart the search beyond this (6 x perception_noise)
+    inserted_depth: float = 0.003  # m, tip this far below the mouth counts as in the hole
+    insert_speed: float = 0.004  # m per step
+    stall_steps: int = 10  # steps without 0.5 mm of progress in the hole before a wiggle
+    wiggle_lift: float = 0.002  # m, how far a wiggle backs out
+
+
+class HeuristicPolicy:
+    """Reach above the hole, descend, search on contact with a spiral, insert."""
+
+    def __init__(self, max_displacement: float, config: HeuristicConfig = HeuristicConfig()):
+        self.max_displacement = max_displacement
+        self.config = config
+        self.phase = Phase.APPROACH
+        self._hole = np.zeros(3)
+        self._spiral_angle = 0.0
+        self._surface_z = 0.0
+        self._best_z = math.inf
+        self._stall = 0
+
+    def reset(self, rng: np.random.Generator, info: dict) -> None:
+        c = self.config
+        self._hole = np.asarray(info["hole_pos"], float).copy()
+        self._hole[:2] += rng.normal(0.0, c.perception_noise, 2)
+        self.phase = Phase.APPROACH
+        self._spiral_angle = 0.0
+        self._surface_z = self._hole[2]
+        self._best_z = math.inf
+        self._stall = 0
+
+    def _toward(self, tip: np.ndarray, target: np.ndarray) -> np.ndarray:
+        return np.clip(target - tip, -self.max_displacement, self.max_displacement)
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        c = self.config
+        tip = obs["proprio"][:3].astype(float)
+        force_z = float(np.mean(obs["ft"][-8:, 2]))
+        hole = self._hole
+        in_hole = tip[2] < hole[2] - c.inserted_depth and np.linalg.norm(tip[:2] - hole[:2]) < 0.015
+
+        if in_hole:
+            self.phase = Phase.INSERT
+        if self.phase is Phase.APPROACH:
+            target = hole + np.array([0.0, 0.0, c.hover])
+            if np.linalg.norm(tip[:2] - hole[:2]) < c.align_tolerance and abs(tip[2] - target[2]) < 0.003:
+                self.phase = Phase.DESCEND
+            return self._toward(tip, target)
+        if self.phase is Phase.DESCEND:
+            if force_z > c.contact_force:
+                self.phase = Phase.SEARCH
+                self._surface_z = tip[2]
+                self._spiral_angle = 0.0
+            else:
+                a = self._toward(tip, np.r_[hole[:2], tip[2]])
+                a[2] = -c.descend_speed
+                return a
+        if self.phase is Phase.SEARCH:
+            # Archimedean spiral r = pitch * angle / 2pi, constant arc length per step.
+            r = c.spiral_pitch * self._spiral_angle / (2 * math.pi)
+            self._spiral_angle += c.spiral_step / max(r, c.spiral_pitch)
+            if r > c.spiral_max_radius:
+                self._spiral_angle = 0.0
+            target_xy = hole[:2] + r * np.array([math.cos(self._spiral_angle), math.sin(self._spiral_angle)])
+            a = self._toward(tip, np.r_[target_xy, tip[2] - c.press_depth])
+            return a
+        # INSERT: push down; x and y stay compliant (the walls guide the peg). When
+        # the peg stops going down (jammed by a tilt), back out a little and retry.
+        if tip[2] < self._best_z - 0.0005:
+            self._best_z = tip[2]
+            self._stall = 0
+        else:
+            self._stall += 1
+        a = np.zeros(3)
+        if self._stall >= c.stall_steps:
+            self._stall = 0
+            self._best_z = math.inf
+            a[2] = c.wiggle_lift
+        else:
+            a[2] = -c.insert_speed
+        return np.clip(a, -self.max_displacement, self.max_displacement)
+
+
+def make_policy(name: str, max_displacement: float):
+    """A scripted policy by name."""
+    if name == "random":
+        return RandomPolicy(max_displacement)
+    if name == "heuristic":
+        return HeuristicPolicy(max_displacement)
+    raise ValueError(f"unknown scripted policy {name!r}; choose one of: {', '.join(POLICY_NAMES)}")
