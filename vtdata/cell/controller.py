@@ -25,6 +25,9 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+# Floor of the Cholesky pivots of Lambda^-1 (1/kg): caps Lambda near singular poses.
+MIN_PIVOT = 1e-6
+
 
 @dataclass(frozen=True)
 class ImpedanceGains:
@@ -63,8 +66,13 @@ class OperationalSpaceController:
         self._quat = np.zeros(4)
         self._rot_err = np.zeros(3)
         self._rot_des = np.zeros(9)
+        self._quat_des = np.full(4, np.nan)
+        self._quat_src = None
         self._m_vec = np.zeros(nv)
-        self._eye = np.eye(nv)
+        self._a_u = np.zeros(6)
+        self._force = np.zeros(6)
+        self._null_force = np.zeros(6)
+        self._lam_inv = np.zeros((6, 6))
         self.torque_low = model.actuator_ctrlrange[:, 0].copy()
         self.torque_high = model.actuator_ctrlrange[:, 1].copy()
 
@@ -77,47 +85,41 @@ class OperationalSpaceController:
         m, g = self.model, self.gains
         jac = self._jac
         mujoco.mj_jacSite(m, data, jac[:3], jac[3:], self.site_id)
-        # J M^-1, row by row (M is symmetric): Lambda^-1 = J M^-1 J^T.
+        # J M^-1, row by row (M is symmetric), and Lambda^-1 = J M^-1 J^T, factorized
+        # in place. Lambda is never formed: F = Lambda a is a Cholesky solve. Near a
+        # singularity the factor's diagonal is floored (MIN_PIVOT), which bounds
+        # Lambda instead of letting it blow up.
         mujoco.mj_solveM(m, data, self._jac_minv, jac)
-        lam_inv = self._jac_minv @ jac.T
-        lam = _inverse_or_pinv(lam_inv)
+        lam_inv = np.dot(self._jac_minv, jac.T, out=self._lam_inv)
+        mujoco.mju_cholFactor(lam_inv, MIN_PIVOT)
 
-        x = data.site_xpos[self.site_id]
-        twist = jac @ data.qvel
-        quat_des = np.asarray(quat_des, dtype=float)
+        if quat_des is not self._quat_src:  # the target rarely changes: convert it once
+            self._quat_src = quat_des
+            self._quat_des = np.array(quat_des, dtype=float)
+            mujoco.mju_quat2Mat(self._rot_des, self._quat_des)
         mujoco.mju_mat2Quat(self._quat, data.site_xmat[self.site_id])
         # Rotation taking the target to the current orientation: mju_subQuat gives it
         # in the target's frame; rotate it into the world.
-        mujoco.mju_subQuat(self._rot_err, self._quat, quat_des)
-        mujoco.mju_quat2Mat(self._rot_des, quat_des)
+        mujoco.mju_subQuat(self._rot_err, self._quat, self._quat_des)
         rot_err_world = self._rot_des.reshape(3, 3) @ self._rot_err
 
-        a_u = np.empty(6)
-        a_u[:3] = a_des - g.kp_pos * (x - x_des) - g.kv_pos * (twist[:3] - v_des)
+        twist = jac @ data.qvel
+        a_u = self._a_u
+        a_u[:3] = a_des - g.kp_pos * (data.site_xpos[self.site_id] - x_des) - g.kv_pos * (twist[:3] - v_des)
         a_u[3:] = -g.kp_rot * rot_err_world - g.kv_rot * twist[3:]
-        tau = jac.T @ (lam @ a_u) + data.qfrc_bias
+        force = self._force
+        mujoco.mju_cholSolve(force, lam_inv, a_u)  # F = Lambda a_u
 
-        # Null-space posture: N^T = I - J^T Jbar^T with Jbar = M^-1 J^T Lambda.
+        # Null-space posture torque M (kp_n (q0 - q) - kv_n qdot), projected with
+        # N^T = I - J^T Jbar^T, where Jbar^T y = Lambda (J M^-1) y.
         q = data.qpos[: m.nv]
         mujoco.mj_mulM(m, data, self._m_vec, g.kp_null * (self.posture - q) - g.kv_null * data.qvel)
-        jbar_t = lam @ self._jac_minv  # (M^-1 J^T Lambda)^T
-        tau += self._m_vec - jac.T @ (jbar_t @ self._m_vec)
-        return np.clip(tau, self.torque_low, self.torque_high)
-
-
-def _inverse_or_pinv(a: np.ndarray, max_gain: float = 1e6) -> np.ndarray:
-    """Inverse of a small SPD matrix, falling back to a pseudo-inverse near singularities.
-
-    Near a singularity Lambda blows up; an entry above `max_gain` (kg or kg m^2)
-    switches to the pseudo-inverse, which drops the singular direction.
-    """
-    try:
-        inv = np.linalg.inv(a)
-        if np.abs(inv).max() < max_gain:
-            return inv
-    except np.linalg.LinAlgError:
-        pass
-    return np.linalg.pinv(a, rcond=1e-6)
+        mujoco.mju_cholSolve(self._null_force, lam_inv, self._jac_minv @ self._m_vec)
+        tau = jac.T @ (force - self._null_force)
+        tau += data.qfrc_bias
+        tau += self._m_vec
+        np.minimum(tau, self.torque_high, out=tau)
+        return np.maximum(tau, self.torque_low, out=tau)
 
 
 class LinearTrajectory:

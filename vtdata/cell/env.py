@@ -197,12 +197,9 @@ class PegInsertionEnv(gym.Env):
         self._hole_top = m.site("hole_top").id
         self._box = m.body("box").id
         self._push_body = m.body("flange").id
-        self._ft_adr = m.sensor_adr[m.sensor("ft_force").id]  # force (3) then torque (3)
-        box_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] == self._box}
-        tool_bodies = {m.body(n).id for n in ("tool", "ft_housing")}
-        tool_geoms = {g for g in range(m.ngeom) if m.geom_bodyid[g] in tool_bodies}
-        self._box_geoms = np.array(sorted(box_geoms))
-        self._tool_geoms = np.array(sorted(tool_geoms))
+        # sensordata: F/T force (3), torque (3), then the tool-box contact count (1).
+        self._sensor_view = self.data.sensordata[:7]
+        self._sensor_buffer = np.zeros((PHYSICS_PER_STEP, 7))
         self.hole_radius = PegGeometry(cfg.peg, cfg.peg_size).inscribed_radius + cfg.clearance_mm / 2000.0
         self.controller = OperationalSpaceController(m, "peg_tip", cfg.gains, POSTURE)
         self.renderer = CameraRenderer(m, "front", cfg.image_size)
@@ -220,7 +217,7 @@ class PegInsertionEnv(gym.Env):
         self.workspace_low = np.array([0.30, -0.35, 0.005])
         self.workspace_high = np.array([0.80, 0.35, 0.45])
 
-        self._ft_buffer = np.zeros((PHYSICS_PER_STEP, 6))  # raw readings of the last step
+        self._ft_buffer = self._sensor_buffer[:, :6]  # raw F/T readings of the last step (a view)
         self._ft_window = np.zeros((FT_WINDOW, 6))
         self._tare = np.zeros(6)
         self._goal = np.zeros(3)
@@ -229,6 +226,7 @@ class PegInsertionEnv(gym.Env):
         self._return = 0.0
         self._last_obs = None
         self._fault = ""
+        self.controller_log: list | None = None  # when a list, every control tick's torques go in it
 
     # ------------------------------------------------------------------ reset
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -313,45 +311,37 @@ class PegInsertionEnv(gym.Env):
         return np.clip(a, -bound, bound)
 
     def _simulate(self, trajectory: LinearTrajectory, push: bool = False) -> bool:
-        """Run one policy period (50 physics steps). Returns whether the tool touched the box."""
+        """Run one policy period (50 physics steps). Returns whether the tool touched the box.
+
+        The controller acts every 5th physics step; every physics step's sensor
+        reading (F/T and the tool-box contact sensor) goes into the step buffer.
+        """
         m, d, cfg = self.model, self.data, self.config
-        pushing = False
+        push_window = None
         if push and cfg.push_step is not None:
             t0 = cfg.push_step / POLICY_HZ
-            now = self._step / POLICY_HZ
-            pushing = t0 <= now < t0 + cfg.push_duration or (now <= t0 < now + 1.0 / POLICY_HZ)
-        contact = False
+            push_window = (t0, t0 + cfg.push_duration)
+        buffer, sensors = self._sensor_buffer, self._sensor_view
+        step1, step2, step, torque = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step, self.controller.torque
         i = 0
         for tick in range(CONTROL_PER_STEP):
-            t_end = (tick + 1) / CONTROL_HZ
-            x_des, v_des, a_des = trajectory.point(t_end)
-            mujoco.mj_step1(m, d)
-            d.ctrl[:] = self.controller.torque(d, x_des, v_des, a_des, NOMINAL_QUAT)
-            if push and cfg.push_step is not None:
-                t = (self._step / POLICY_HZ) + tick / CONTROL_HZ
-                t0 = cfg.push_step / POLICY_HZ
-                d.xfrc_applied[self._push_body, :3] = cfg.push_force if t0 <= t < t0 + cfg.push_duration else 0.0
-            mujoco.mj_step2(m, d)
-            self._ft_buffer[i] = d.sensordata[self._ft_adr:self._ft_adr + 6]
-            contact = contact or self._touching_box()
-            i += 1
-            for _ in range(PHYSICS_PER_CONTROL - 1):
-                mujoco.mj_step(m, d)
-                self._ft_buffer[i] = d.sensordata[self._ft_adr:self._ft_adr + 6]
-                i += 1
-            contact = contact or self._touching_box()
+            x_des, v_des, a_des = trajectory.point((tick + 1) / CONTROL_HZ)
+            step1(m, d)
+            d.ctrl[:] = torque(d, x_des, v_des, a_des, NOMINAL_QUAT)
+            if self.controller_log is not None:
+                self.controller_log.append(d.ctrl.copy())
+            if push_window is not None:
+                t = self._step / POLICY_HZ + tick / CONTROL_HZ
+                inside = push_window[0] <= t < push_window[1]
+                d.xfrc_applied[self._push_body, :3] = cfg.push_force if inside else 0.0
+            step2(m, d)
+            buffer[i] = sensors
+            for j in range(1, PHYSICS_PER_CONTROL):
+                step(m, d)
+                buffer[i + j] = sensors
+            i += PHYSICS_PER_CONTROL
         d.xfrc_applied[self._push_body, :3] = 0.0
-        del pushing
-        return contact
-
-    def _touching_box(self) -> bool:
-        n = self.data.ncon
-        if n == 0:
-            return False
-        geoms = self.data.contact.geom[:n]
-        tool = np.isin(geoms, self._tool_geoms)
-        box = np.isin(geoms, self._box_geoms)
-        return bool(np.any((tool[:, 0] & box[:, 1]) | (tool[:, 1] & box[:, 0])))
+        return bool(buffer[:, 6].any())
 
     def _fill_ft_window(self):
         cfg = self.config
@@ -367,9 +357,9 @@ class PegInsertionEnv(gym.Env):
         d = self.data
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             return "nan_state"
-        bad = [mujoco.mjtWarning(i).name for i in range(len(d.warning)) if d.warning[i].number > 0
-               and mujoco.mjtWarning(i) != mujoco.mjtWarning.mjWARN_CONTACTFULL]
-        if bad:
+        counts = d.warning.number
+        if counts.any():
+            bad = [mujoco.mjtWarning(i).name for i in np.flatnonzero(counts)]
             return "mujoco_warning:" + ",".join(bad)
         if np.max(np.abs(d.qvel)) > MAX_JOINT_SPEED:
             return "exploded_velocity"

@@ -187,6 +187,9 @@ def build_scene_xml(spec: SceneSpec) -> str:
     sensor = ET.SubElement(root, "sensor")
     ET.SubElement(sensor, "force", name="ft_force", site="ft_site")
     ET.SubElement(sensor, "torque", name="ft_torque", site="ft_site")
+    # Ground truth: how many contacts the tool (sensor housing, tool, peg) has with the box.
+    ET.SubElement(sensor, "contact", name="tool_box_contact", subtree1="ft_housing", body2="box",
+                  data="found", num="1")
 
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")

@@ -1,0 +1,1 @@
+"""vtmodels: encoders, fusion, heads, losses and self-supervised representation training."""

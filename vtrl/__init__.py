@@ -1,0 +1,1 @@
+"""vtrl: policies on top of frozen representations, their training and evaluation."""

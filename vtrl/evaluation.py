@@ -1,0 +1,121 @@
+"""Evaluation with the paper's metrics: completed / inserted / touched / failed, and reward % of the maximum.
+
+Episode i of an evaluation with seed S is seeded from (S, i) alone: the box
+position and start pose of episode i are the same for every peg and policy,
+and an evaluation split over worker processes gives the same counts as one
+process.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import asdict, dataclass
+from typing import Callable, Iterable
+
+import numpy as np
+
+from vtdata.cell.reward import OUTCOME_LABELS, reward_percent
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    peg: str
+    episode: int
+    outcome: str
+    steps: int
+    episode_return: float
+    reward_percent: float
+    sim_fault: str
+
+
+def episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
+    """The env's reset seed and the policy's generator for one episode."""
+    env_seed = int(np.random.SeedSequence([seed, episode, 0]).generate_state(1)[0])
+    return env_seed, np.random.default_rng(np.random.SeedSequence([seed, episode, 1]))
+
+
+def run_episode(env, policy, seed: int, episode: int) -> EpisodeResult:
+    """Roll out one episode of `policy` (reset(rng, info), act(obs, info)) in the unwrapped cell."""
+    env_seed, rng = episode_seeds(seed, episode)
+    obs, info = env.reset(seed=env_seed)
+    policy.reset(rng, info)
+    steps = 0
+    while True:
+        obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+        steps += 1
+        if terminated or truncated:
+            break
+    cfg = env.config
+    return EpisodeResult(
+        peg=cfg.peg,
+        episode=episode,
+        outcome=info["outcome"],
+        steps=steps,
+        episode_return=float(info["episode_return"]),
+        reward_percent=reward_percent(info["episode_return"], steps, cfg.max_steps, info["completed"], cfg.reward),
+        sim_fault=info["sim_fault"],
+    )
+
+
+def summarize(results: Iterable[EpisodeResult]) -> dict:
+    """Counts per outcome, completion rate and mean reward % for one group of episodes."""
+    results = list(results)
+    n = len(results)
+    summary = {label: sum(r.outcome == label for r in results) for label in OUTCOME_LABELS}
+    summary.update(
+        episodes=n,
+        completion_rate=summary["completed"] / n if n else 0.0,
+        reward_percent_mean=float(np.mean([r.reward_percent for r in results])) if n else 0.0,
+        steps_mean=float(np.mean([r.steps for r in results])) if n else 0.0,
+        sim_faults=sum(bool(r.sim_fault) for r in results),
+    )
+    return summary
+
+
+# --- parallel rollouts ---------------------------------------------------------
+_worker_envs: dict = {}
+
+
+def _worker_episode(task) -> EpisodeResult:
+    make_env, make_policy, peg, seed, episode = task
+    key = (repr(make_env), peg)  # tasks arrive unpickled: compare by value, not identity
+    if key not in _worker_envs:
+        _worker_envs[key] = make_env(peg)
+    env = _worker_envs[key]
+    return run_episode(env, make_policy(env), seed, episode)
+
+
+def rollouts(make_env: Callable, make_policy: Callable, pegs: list[str], episodes: int, seed: int,
+             workers: int = 1, progress: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
+    """Run `episodes` episodes per peg; make_env(peg) and make_policy(env) must be picklable."""
+    tasks = [(make_env, make_policy, peg, seed, i) for peg in pegs for i in range(episodes)]
+    results = []
+    if workers <= 1:
+        for task in tasks:
+            results.append(_worker_episode(task))
+            if progress:
+                progress(results[-1])
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            for result in pool.map(_worker_episode, tasks):
+                results.append(result)
+                if progress:
+                    progress(result)
+    return results
+
+
+def results_table(by_peg: dict[str, dict]) -> str:
+    """A plain-text table of summaries, one row per peg."""
+    head = f"{'peg':<11} {'episodes':>8} {'completed':>9} {'inserted':>8} {'touched':>7} {'failed':>6} " \
+           f"{'completion':>10} {'reward %':>8}"
+    lines = [head, "-" * len(head)]
+    for peg, s in by_peg.items():
+        lines.append(f"{peg:<11} {s['episodes']:>8} {s['completed']:>9} {s['inserted']:>8} {s['touched']:>7} "
+                     f"{s['failed']:>6} {100 * s['completion_rate']:>9.1f}% {s['reward_percent_mean']:>8.1f}")
+    return "\n".join(lines)
+
+
+def as_dicts(results: list[EpisodeResult]) -> list[dict]:
+    return [asdict(r) for r in results]
