@@ -10,7 +10,8 @@ the arm can press with) and inside the workspace box.
 
 Observation (dict):
 - "rgb": (S, S, 3) uint8, the fixed camera "front" (S = image_size).
-- "depth": (S, S, 1) float32, metres along the camera's optical axis.
+- "depth": (S, S, 1) float32, metres along the camera's optical axis, at most
+  MAX_DEPTH (3 m; the sky reads 3 m).
 - "ft": (32, 6) float32, the last 32 wrist F/T readings at 1 kHz, oldest first:
   force (N) then torque (N m) that the environment exerts on the tool (peg),
   in the sensor frame, tared at reset, with Gaussian noise. The sensor frame is
@@ -38,7 +39,7 @@ import numpy as np
 
 from vtdata.cell.controller import ImpedanceGains, LinearTrajectory, OperationalSpaceController
 from vtdata.cell.kinematics import solve_ik
-from vtdata.cell.render import CameraRenderer
+from vtdata.cell.render import MAX_DEPTH, CameraRenderer
 from vtdata.cell.reward import (
     OUTCOME_LABELS,
     Outcome,
@@ -102,7 +103,7 @@ class CellConfig:
     outcome: OutcomeParams = field(default_factory=OutcomeParams)
     gains: ImpedanceGains = field(default_factory=ImpedanceGains)
     camera_pos: tuple[float, float, float] = (1.35, 1.15, 0.95)
-    camera_target: tuple[float, float, float] = (0.35, 0.0, 0.38)
+    camera_target: tuple[float, float, float] = (0.45, 0.0, 0.30)
     camera_fovy: float = 45.0  # degrees
 
     def __post_init__(self):
@@ -207,7 +208,7 @@ class PegInsertionEnv(gym.Env):
         s = cfg.image_size
         self.observation_space = gym.spaces.Dict({
             "rgb": gym.spaces.Box(0, 255, (s, s, 3), np.uint8),
-            "depth": gym.spaces.Box(0.0, np.inf, (s, s, 1), np.float32),
+            "depth": gym.spaces.Box(0.0, MAX_DEPTH, (s, s, 1), np.float32),
             "ft": gym.spaces.Box(-np.inf, np.inf, (FT_WINDOW, 6), np.float32),
             "proprio": gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32),
         })
@@ -394,6 +395,18 @@ class PegInsertionEnv(gym.Env):
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, d.site_xmat[self._tip])
         return pos, quat
+
+    def teleport_tip(self, position) -> None:
+        """Put the arm at rest with the peg tip at `position` (m, world), peg straight down.
+
+        The controller's goal moves there too. For tests and hand-placed studies;
+        penetrating the box is the caller's responsibility.
+        """
+        m, d = self.model, self.data
+        d.qpos[:] = solve_ik(m, d, self._tip, np.asarray(position, float), NOMINAL_QUAT, POSTURE)
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        self._goal = d.site_xpos[self._tip].copy()
 
     def hole_position(self) -> np.ndarray:
         """World position of the centre of the hole's mouth (m): ground truth, for scripted policies."""

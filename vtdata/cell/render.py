@@ -10,10 +10,15 @@ import mujoco
 import numpy as np
 
 
+# Depth range of the simulated sensor (m): farther pixels (the sky) read MAX_DEPTH.
+MAX_DEPTH = 3.0
+
+
 class CameraRenderer:
     """Renders `camera` at size x size pixels; one render gives both RGB (uint8) and depth (m).
 
-    Depth is the distance along the camera's optical axis, as MuJoCo reports it.
+    Depth is the distance along the camera's optical axis, as MuJoCo reports it,
+    clipped at MAX_DEPTH.
     """
 
     def __init__(self, model: mujoco.MjModel, camera: str, size: int):
@@ -45,8 +50,8 @@ class CameraRenderer:
         # OpenGL's rows run bottom to top; the depth buffer holds z in [0, 1] (non-linear).
         rgb = self._rgb[::-1].copy()
         z = self._depth[::-1]
-        depth = (self._near / (1.0 - z * (1.0 - self._near / self._far))).astype(np.float32)
-        return rgb, depth
+        depth = self._near / (1.0 - z * (1.0 - self._near / self._far))
+        return rgb, np.minimum(depth, MAX_DEPTH).astype(np.float32)
 
     def intrinsics(self) -> np.ndarray:
         """3 x 3 pinhole matrix in pixels: f = (H/2) / tan(fovy/2), principal point at the centre."""

@@ -1,0 +1,324 @@
+"""`vt`: one command line for every stage. Each subcommand is a thin shell over a library function.
+
+Every subcommand takes --json: the human-readable output stays, and the last
+line printed is one JSON object with the results (or {"error": ...}).
+Exit status: 0 on success, 2 on bad input, 1 on any other failure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+import sys
+import time
+from typing import Any, Callable
+
+import vtdata  # noqa: F401  (sets MUJOCO_GL before mujoco loads, registers the env)
+from vtdata.cell.shapes import PEG_SHAPES
+from vtdata.policies import POLICY_NAMES
+
+
+class UsageError(Exception):
+    """Bad input from the user: the message names the value and what is allowed."""
+
+
+# --- argument types -------------------------------------------------------------
+def peg_list(text: str) -> list[str]:
+    """'all', one shape, or a comma-separated list of shapes."""
+    if text == "all":
+        return list(PEG_SHAPES)
+    pegs = [p.strip() for p in text.split(",") if p.strip()]
+    bad = [p for p in pegs if p not in PEG_SHAPES]
+    if bad or not pegs:
+        raise argparse.ArgumentTypeError(
+            f"unknown peg {', '.join(map(repr, bad)) or repr(text)}; choose from: all, {', '.join(PEG_SHAPES)} "
+            f"(or a comma-separated list)")
+    return pegs
+
+
+def single_peg(text: str) -> str:
+    if text not in PEG_SHAPES:
+        raise argparse.ArgumentTypeError(f"unknown peg {text!r}; choose from: {', '.join(PEG_SHAPES)}")
+    return text
+
+
+def positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not value > 0 or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
+    return value
+
+
+def step_window(text: str) -> tuple[int, int]:
+    """START:END, in policy steps, END exclusive."""
+    try:
+        start, end = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected START:END in steps (e.g. 100:150), got {text!r}") from None
+    if not 0 <= start < end:
+        raise argparse.ArgumentTypeError(f"expected 0 <= START < END, got {text!r}")
+    return start, end
+
+
+def push_spec(text: str) -> tuple[int, float]:
+    """STEP:FORCE_N, a horizontal push along +y of FORCE_N newtons starting at STEP."""
+    try:
+        step, force = text.split(":")
+        step, force = int(step), float(force)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected STEP:FORCE_N (e.g. 80:30), got {text!r}") from None
+    if step < 0 or not (0 < abs(force) <= 500):
+        raise argparse.ArgumentTypeError(f"expected STEP >= 0 and 0 < |FORCE_N| <= 500, got {text!r}")
+    return step, force
+
+
+# --- output -----------------------------------------------------------------------
+def _emit(args, result: dict[str, Any]) -> None:
+    if getattr(args, "json", False):
+        print(json.dumps(result, default=_json_default))
+
+
+def _json_default(value):
+    import numpy as np
+
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def _progress(total: int, desc: str, enabled: bool = True):
+    from tqdm import tqdm
+
+    return tqdm(total=total, desc=desc, unit="ep", file=sys.stderr, disable=not enabled, dynamic_ncols=True)
+
+
+# --- vt eval ----------------------------------------------------------------------
+def make_cell(peg: str, **options):
+    """A cell for one peg (module-level, so that worker processes can build it)."""
+    from vtdata.cell.env import PegInsertionEnv
+
+    return PegInsertionEnv(peg=peg, **options)
+
+
+def make_scripted(name: str, env):
+    from vtdata.policies import make_policy
+
+    return make_policy(name, env.config.max_displacement)
+
+
+def cmd_eval(args) -> dict:
+    from vtdata.cell.env import CellConfig
+    from vtrl.evaluation import results_table, rollouts, summarize
+
+    options: dict[str, Any] = {"clearance_mm": args.clearance_mm}
+    if args.max_steps is not None:
+        options["max_steps"] = args.max_steps
+    if args.occlude is not None:
+        options["occlude"] = args.occlude
+    if args.push is not None:
+        options["push_step"], force = args.push
+        options["push_force"] = (0.0, force, 0.0)
+    for peg in args.peg:  # validate every option before any work starts
+        try:
+            CellConfig(peg=peg, **options)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+
+    counts = {"completed": 0, "inserted": 0, "touched": 0, "failed": 0}
+    bar = _progress(len(args.peg) * args.episodes, f"eval {args.policy}", not args.quiet)
+    started = time.perf_counter()
+
+    def tick(result):
+        counts[result.outcome] += 1
+        bar.set_postfix(counts, refresh=False)
+        bar.update()
+
+    results = rollouts(functools.partial(make_cell, **options), functools.partial(make_scripted, args.policy),
+                       args.peg, args.episodes, args.seed, workers=args.workers, progress=tick)
+    bar.close()
+    elapsed = time.perf_counter() - started
+    by_peg = {peg: summarize(r for r in results if r.peg == peg) for peg in args.peg}
+    overall = summarize(results)
+    print(f"policy {args.policy}, {args.episodes} episodes per peg, seed {args.seed}, "
+          f"clearance {args.clearance_mm:g} mm")
+    print(results_table(by_peg))
+    print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps in {elapsed:.1f} s")
+    return {
+        "command": "eval",
+        "policy": args.policy,
+        "seed": args.seed,
+        "episodes_per_peg": args.episodes,
+        "clearance_mm": args.clearance_mm,
+        "options": options,
+        "pegs": by_peg,
+        "overall": overall,
+        "seconds": round(elapsed, 2),
+    }
+
+
+# --- vt bench ---------------------------------------------------------------------
+def cmd_bench_env(args) -> dict:
+    from vtdata.cell.bench import bench_env, pin_to_one_core
+
+    core = pin_to_one_core()
+    result = bench_env(peg=args.peg, steps=args.steps, seed=args.seed, image_size=args.image_size,
+                       repeats=args.repeats)
+    result.update(command="bench env", core=core)
+    print(f"env   {result['env_steps_per_s']:8.1f} steps/s  (RGB-D {args.image_size} px + 32x6 F/T, "
+          f"one core{'' if core is None else f' #{core}'})")
+    print(f"floor {result['floor_steps_per_s']:8.1f} steps/s  (same physics steps and renders, no Python around)")
+    print(f"env / floor time ratio: {result['env_over_floor']:.3f}")
+    return result
+
+
+# --- vt render --------------------------------------------------------------------
+def cmd_render(args) -> dict:
+    import cv2
+    import numpy as np
+
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.policies import make_policy
+
+    if not args.out.lower().endswith(".png"):
+        raise UsageError(f"--out must name a .png file, got {args.out!r}")
+    tiles = []
+    for peg in args.peg:
+        env = PegInsertionEnv(peg=peg, image_size=args.image_size)
+        obs, info = env.reset(seed=args.seed)
+        policy = make_policy("heuristic", env.config.max_displacement)
+        policy.reset(np.random.default_rng(args.seed), info)
+        for _ in range(args.steps):
+            obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+            if terminated or truncated:
+                break
+        env.close()
+        rgb = obs["rgb"]
+        depth = obs["depth"][..., 0]
+        near, far = float(depth.min()), float(depth.max())
+        scaled = np.clip((depth - near) / max(far - near, 1e-6), 0, 1)
+        depth_img = cv2.applyColorMap((255 * (1 - scaled)).astype(np.uint8), cv2.COLORMAP_VIRIDIS)
+        tiles.append(np.concatenate([cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), depth_img], axis=0))
+    image = np.concatenate(tiles, axis=1)
+    if not cv2.imwrite(args.out, image):
+        raise UsageError(f"could not write {args.out!r}: does its folder exist?")
+    print(f"wrote {args.out}: {image.shape[1]}x{image.shape[0]} px, camera 'front' RGB (top) and depth "
+          f"(bottom, near = bright) for {', '.join(args.peg)}")
+    return {"command": "render", "out": args.out, "pegs": args.peg, "width": image.shape[1],
+            "height": image.shape[0]}
+
+
+# --- parser -----------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """argparse, plus the --json contract for usage errors: the last line is {"error": ...}."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        print(f"{self.prog}: error: {message}", file=sys.stderr)
+        if "--json" in sys.argv[1:]:
+            print(json.dumps({"command": self.prog, "error": message}))
+        sys.exit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    common = _Parser(add_help=False)
+    common.add_argument("--json", action="store_true",
+                        help="print one JSON object with the results as the last line of output")
+    common.add_argument("--quiet", action="store_true", help="no progress bars")
+
+    parser = _Parser(
+        prog="vt",
+        description="Vision-and-touch representations for contact-rich manipulation: a MuJoCo iiwa "
+                    "peg-insertion cell, LeRobot datasets, self-supervised models and TRPO policies.",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True, parser_class=_Parser)
+
+    ev = sub.add_parser("eval", parents=[common], help="run a policy in the cell and count outcomes",
+                        description="Run episodes of a policy and report, per peg, the paper's outcome counts "
+                                    "(completed / inserted / touched / failed), the completion rate and the "
+                                    "mean reward as %% of the maximum.")
+    ev.add_argument("--policy", choices=POLICY_NAMES, default="heuristic", help="scripted policy (default: heuristic)")
+    ev.add_argument("--peg", type=peg_list, default=["square"], help="peg shape, 'all', or a comma-separated list "
+                    f"of: {', '.join(PEG_SHAPES)} (default: square)")
+    ev.add_argument("--episodes", type=positive_int, default=20, help="episodes per peg (default: 20)")
+    ev.add_argument("--seed", type=non_negative_int, default=0, help="evaluation seed (default: 0)")
+    ev.add_argument("--clearance-mm", type=positive_float, default=2.0,
+                    help="diametral hole clearance in mm (default: 2.0, as in the paper)")
+    ev.add_argument("--max-steps", type=positive_int, default=None, help="time limit in 20 Hz steps (default: 500)")
+    ev.add_argument("--occlude", type=step_window, default=None, metavar="START:END",
+                    help="black out the camera for steps START..END-1")
+    ev.add_argument("--push", type=push_spec, default=None, metavar="STEP:FORCE_N",
+                    help="push the arm sideways (+y, world) with FORCE_N newtons for 0.2 s from STEP")
+    ev.add_argument("--workers", type=positive_int, default=1, help="worker processes (default: 1)")
+    ev.set_defaults(func=cmd_eval)
+
+    bench = sub.add_parser("bench", help="benchmarks that print figures measured side by side")
+    bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", required=True, parser_class=_Parser)
+    be = bench_sub.add_parser("env", parents=[common], help="env steps/s against its own floor, on one core",
+                              description="Env steps/s with the full observation (RGB-D and the F/T window), "
+                                          "next to the floor measured in the same run: the same physics steps "
+                                          "and renders with no Python around them. Pinned to one core.")
+    be.add_argument("--peg", type=single_peg, default="square")
+    be.add_argument("--steps", type=positive_int, default=300, help="env steps per run (default: 300)")
+    be.add_argument("--repeats", type=positive_int, default=3, help="runs of each, best kept (default: 3)")
+    be.add_argument("--image-size", type=positive_int, default=128)
+    be.add_argument("--seed", type=non_negative_int, default=0)
+    be.set_defaults(func=cmd_bench_env)
+
+    rd = sub.add_parser("render", parents=[common], help="save what the camera sees as a PNG",
+                        description="Reset the cell, optionally run the heuristic for a few steps, and save "
+                                    "the camera's RGB and depth images side by side.")
+    rd.add_argument("--peg", type=peg_list, default=["square"], help="peg shape, 'all', or a comma-separated list")
+    rd.add_argument("--out", required=True, help="output .png file")
+    rd.add_argument("--image-size", type=positive_int, default=256, help="pixels (default: 256)")
+    rd.add_argument("--seed", type=non_negative_int, default=0)
+    rd.add_argument("--steps", type=non_negative_int, default=0,
+                    help="heuristic steps to run before the picture (default: 0, the start pose)")
+    rd.set_defaults(func=cmd_render)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    func: Callable = args.func
+    try:
+        result = func(args)
+    except (UsageError, ValueError) as exc:
+        print(f"vt {args.command}: error: {exc}", file=sys.stderr)
+        _emit(args, {"command": args.command, "error": str(exc)})
+        return 2
+    except KeyboardInterrupt:
+        print(f"vt {args.command}: interrupted", file=sys.stderr)
+        return 130
+    _emit(args, result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
