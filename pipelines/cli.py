@@ -241,7 +241,7 @@ class _Parser(argparse.ArgumentParser):
         self.print_usage(sys.stderr)
         print(f"{self.prog}: error: {message}", file=sys.stderr)
         if "--json" in sys.argv[1:]:
-            print(json.dumps({"command": self.prog, "error": message}))
+            print(json.dumps({"command": self.prog.removeprefix("vt ").strip(), "error": message}))
         sys.exit(2)
 
 
