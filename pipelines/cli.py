@@ -285,7 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
                                           "and renders with no Python around them. Pinned to one core.")
     be.add_argument("--peg", type=single_peg, default="square")
     be.add_argument("--steps", type=positive_int, default=300, help="env steps per run (default: 300)")
-    be.add_argument("--repeats", type=positive_int, default=3, help="runs of each, best kept (default: 3)")
+    be.add_argument("--repeats", type=positive_int, default=5,
+                    help="paired runs of env and floor; medians are reported (default: 5)")
     be.add_argument("--image-size", type=positive_int, default=128)
     be.add_argument("--seed", type=non_negative_int, default=0)
     be.set_defaults(func=cmd_bench_env)

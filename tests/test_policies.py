@@ -35,3 +35,22 @@ def test_random_policy_is_bounded_and_makes_contact():
 def test_unknown_policy_names_the_choices():
     with pytest.raises(ValueError, match="unknown scripted policy 'greedy'; choose one of: random, heuristic"):
         make_policy("greedy", 0.01)
+
+
+def test_tight_clearance_is_stable_and_walls_barely_penetrate():
+    env = PegInsertionEnv(peg="square", clearance_mm=0.2, image_size=32)
+    policy = make_policy("heuristic", env.config.max_displacement)
+    obs, info = env.reset(seed=0)
+    policy.reset(np.random.default_rng(0), info)
+    deepest = 0.0
+    for _ in range(500):
+        obs, _, term, trunc, info = env.step(policy.act(obs, info))
+        d = env.data
+        if d.ncon:
+            deepest = min(deepest, float(d.contact.dist[: d.ncon].min()))
+        if term or trunc:
+            break
+    env.close()
+    assert info["sim_fault"] == ""
+    assert info["outcome"] == "completed"
+    assert deepest > -0.00005  # under 0.05 mm, half the 0.1 mm radial gap

@@ -86,7 +86,6 @@ class HeuristicPolicy:
         self.phase = Phase.APPROACH
         self._hole = np.zeros(3)
         self._spiral_angle = 0.0
-        self._surface_z = 0.0
         self._best_z = math.inf
         self._stall = 0
 
@@ -96,7 +95,6 @@ class HeuristicPolicy:
         self._hole[:2] += rng.normal(0.0, c.perception_noise, 2)
         self.phase = Phase.APPROACH
         self._spiral_angle = 0.0
-        self._surface_z = self._hole[2]
         self._best_z = math.inf
         self._stall = 0
 
@@ -120,7 +118,6 @@ class HeuristicPolicy:
         if self.phase is Phase.DESCEND:
             if force_z > c.contact_force:
                 self.phase = Phase.SEARCH
-                self._surface_z = tip[2]
                 self._spiral_angle = 0.0
             else:
                 a = self._toward(tip, np.r_[hole[:2], tip[2]])

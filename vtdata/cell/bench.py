@@ -31,8 +31,13 @@ def pin_to_one_core() -> int | None:
 
 
 def bench_env(peg: str = "square", steps: int = 300, seed: int = 0, image_size: int = 128,
-              policy: str = "heuristic", repeats: int = 3) -> dict:
-    """Time `steps` env steps and their floor, `repeats` times alternately; report the best of each."""
+              policy: str = "heuristic", repeats: int = 5) -> dict:
+    """Time `steps` env steps and then their floor, `repeats` times.
+
+    Each env run is paired with the floor run right after it (same episode,
+    same physics), and the reported figures are the medians over the pairs,
+    so a slow moment of the machine hits both sides of a ratio alike.
+    """
     # One long episode that keeps the peg in contact after insertion: the physics
     # cost of contact is part of what is measured.
     env = PegInsertionEnv(peg=peg, image_size=image_size, max_steps=steps, terminate_on_completion=False)
@@ -66,8 +71,9 @@ def bench_env(peg: str = "square", steps: int = 300, seed: int = 0, image_size: 
                 renderer.render(d)
         floor_times.append((time.perf_counter() - t0, len(torques) // CONTROL_PER_STEP))
     env.close()
-    env_rate = max(n / t for t, n in env_times)
-    floor_rate = max(n / t for t, n in floor_times)
+    env_rate = float(np.median([n / t for t, n in env_times]))
+    floor_rate = float(np.median([n / t for t, n in floor_times]))
+    ratio = float(np.median([te / tf for (te, _), (tf, _) in zip(env_times, floor_times)]))
     return {
         "peg": peg,
         "image_size": image_size,
@@ -76,7 +82,7 @@ def bench_env(peg: str = "square", steps: int = 300, seed: int = 0, image_size: 
         "repeats": repeats,
         "env_steps_per_s": round(env_rate, 1),
         "floor_steps_per_s": round(floor_rate, 1),
-        "env_over_floor": round(floor_rate / env_rate, 3),
+        "env_over_floor": round(ratio, 3),  # env time / floor time for the same steps
     }
 
 

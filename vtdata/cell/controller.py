@@ -73,6 +73,10 @@ class OperationalSpaceController:
         self._force = np.zeros(6)
         self._null_force = np.zeros(6)
         self._lam_inv = np.zeros((6, 6))
+        # Gains as plain floats: read every tick.
+        self._kp, self._kv = gains.kp_pos, gains.kv_pos
+        self._kp_rot, self._kv_rot = gains.kp_rot, gains.kv_rot
+        self._kp_null, self._kv_null = gains.kp_null, gains.kv_null
         self.torque_low = model.actuator_ctrlrange[:, 0].copy()
         self.torque_high = model.actuator_ctrlrange[:, 1].copy()
 
@@ -82,7 +86,7 @@ class OperationalSpaceController:
         x_des, v_des, a_des: tip position (m), velocity (m/s), acceleration (m/s^2), world frame.
         quat_des: tip orientation (w, x, y, z), world frame.
         """
-        m, g = self.model, self.gains
+        m = self.model
         jac = self._jac
         mujoco.mj_jacSite(m, data, jac[:3], jac[3:], self.site_id)
         # J M^-1, row by row (M is symmetric), and Lambda^-1 = J M^-1 J^T, factorized
@@ -105,15 +109,15 @@ class OperationalSpaceController:
 
         twist = jac @ data.qvel
         a_u = self._a_u
-        a_u[:3] = a_des - g.kp_pos * (data.site_xpos[self.site_id] - x_des) - g.kv_pos * (twist[:3] - v_des)
-        a_u[3:] = -g.kp_rot * rot_err_world - g.kv_rot * twist[3:]
+        a_u[:3] = a_des - self._kp * (data.site_xpos[self.site_id] - x_des) - self._kv * (twist[:3] - v_des)
+        a_u[3:] = -self._kp_rot * rot_err_world - self._kv_rot * twist[3:]
         force = self._force
         mujoco.mju_cholSolve(force, lam_inv, a_u)  # F = Lambda a_u
 
         # Null-space posture torque M (kp_n (q0 - q) - kv_n qdot), projected with
         # N^T = I - J^T Jbar^T, where Jbar^T y = Lambda (J M^-1) y.
         q = data.qpos[: m.nv]
-        mujoco.mj_mulM(m, data, self._m_vec, g.kp_null * (self.posture - q) - g.kv_null * data.qvel)
+        mujoco.mj_mulM(m, data, self._m_vec, self._kp_null * (self.posture - q) - self._kv_null * data.qvel)
         mujoco.mju_cholSolve(self._null_force, lam_inv, self._jac_minv @ self._m_vec)
         tau = jac.T @ (force - self._null_force)
         tau += data.qfrc_bias
@@ -125,8 +129,9 @@ class OperationalSpaceController:
 class LinearTrajectory:
     """Straight-line upsampling of one 20 Hz displacement into controller ticks.
 
-    From `start` to `goal` over `duration` seconds at constant velocity;
-    `point(t)` gives (x, v, a) at time t in [0, duration].
+    From `start` to `goal` over `duration` seconds at constant velocity (so the
+    desired acceleration is zero). `samples(n)` gives the targets of n evenly
+    spaced ticks, each at the end of its interval, the last one at the goal.
     """
 
     def __init__(self, start: np.ndarray, goal: np.ndarray, duration: float):
@@ -134,7 +139,9 @@ class LinearTrajectory:
         self.goal = np.asarray(goal, dtype=float).copy()
         self.duration = duration
         self.velocity = (self.goal - self.start) / duration
+        self.acceleration = np.zeros(3)
 
-    def point(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        s = min(max(t / self.duration, 0.0), 1.0)
-        return self.start + s * (self.goal - self.start), self.velocity, np.zeros(3)
+    def samples(self, n: int) -> np.ndarray:
+        """(n, 3) positions (m) at t = duration * k / n, k = 1..n."""
+        fractions = np.arange(1, n + 1)[:, None] / n
+        return self.start + fractions * (self.goal - self.start)

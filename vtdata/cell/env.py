@@ -324,9 +324,11 @@ class PegInsertionEnv(gym.Env):
             push_window = (t0, t0 + cfg.push_duration)
         buffer, sensors = self._sensor_buffer, self._sensor_view
         step1, step2, step, torque = mujoco.mj_step1, mujoco.mj_step2, mujoco.mj_step, self.controller.torque
+        targets = trajectory.samples(CONTROL_PER_STEP)
+        v_des, a_des = trajectory.velocity, trajectory.acceleration
         i = 0
         for tick in range(CONTROL_PER_STEP):
-            x_des, v_des, a_des = trajectory.point((tick + 1) / CONTROL_HZ)
+            x_des = targets[tick]
             step1(m, d)
             d.ctrl[:] = torque(d, x_des, v_des, a_des, NOMINAL_QUAT)
             if self.controller_log is not None:

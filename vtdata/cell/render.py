@@ -6,6 +6,8 @@ sets it to "egl" unless the user chose one (see vtdata/__init__.py).
 
 from __future__ import annotations
 
+import os
+
 import mujoco
 import numpy as np
 
@@ -24,9 +26,18 @@ class CameraRenderer:
     def __init__(self, model: mujoco.MjModel, camera: str, size: int):
         self.model = model
         self.size = size
-        self._gl = mujoco.GLContext(size, size)
-        self._gl.make_current()
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        try:
+            self._gl = mujoco.GLContext(size, size)
+            self._gl.make_current()
+            self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        except Exception as exc:  # mujoco raises FatalError or a backend's own error
+            backend = os.environ.get("MUJOCO_GL", "(unset)")
+            raise RuntimeError(
+                f"cannot create an offscreen OpenGL context (MUJOCO_GL={backend}): {exc}. Rendering is "
+                "headless: set MUJOCO_GL=egl (Debian: libegl1 libopengl0 libgl1-mesa-dri) or "
+                "MUJOCO_GL=osmesa (libosmesa6) before mujoco is first imported; importing vtdata "
+                "first sets egl. `bash .ci/setup` installs the packages."
+            ) from exc
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._scene = mujoco.MjvScene(model, maxgeom=500)
         self._option = mujoco.MjvOption()
