@@ -255,7 +255,6 @@ class PegInsertionEnv(gym.Env):
         self._fault = ""
         # Hold the start pose for one policy period: the F/T window fills with
         # real readings, and the tare is their noise-free mean at rest.
-        self._tare[:] = 0.0
         self._simulate(LinearTrajectory(self._goal, self._goal, 1.0 / POLICY_HZ))
         self._tare = self._ft_buffer[-FT_WINDOW:].mean(axis=0)
         d.time = 0.0
@@ -266,6 +265,15 @@ class PegInsertionEnv(gym.Env):
 
     # ------------------------------------------------------------------- step
     def step(self, action):
+        """Move the tip's goal by `action` (m, world, 3 components) and simulate 50 ms.
+
+        info: `outcome` (the best so far: "failed", "touched", "inserted",
+        "completed") and the same as one-hot booleans; `contact` (ground truth:
+        the tool touched the box during this step); `peg_pos_in_hole` (m) and
+        `peg_quat_in_hole` (w, x, y, z), the tip in the hole frame; `hole_pos`
+        (m, world); `step`; `episode_return`; `sim_fault` ("" or the fault that
+        ended the episode: "nan_state", "mujoco_warning:...", "exploded_velocity").
+        """
         if self._last_obs is None:
             raise RuntimeError("call reset() before step()")
         action = self._check_action(action)
