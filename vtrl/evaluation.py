@@ -16,6 +16,7 @@ from typing import Callable, Iterable
 import numpy as np
 
 from vtdata.cell.reward import OUTCOME_LABELS, reward_percent
+from vtdata.seeding import episode_seeds
 
 
 @dataclass(frozen=True)
@@ -27,12 +28,6 @@ class EpisodeResult:
     episode_return: float
     reward_percent: float
     sim_fault: str
-
-
-def episode_seeds(seed: int, episode: int) -> tuple[int, np.random.Generator]:
-    """The env's reset seed and the policy's generator for one episode."""
-    env_seed = int(np.random.SeedSequence([seed, episode, 0]).generate_state(1)[0])
-    return env_seed, np.random.default_rng(np.random.SeedSequence([seed, episode, 1]))
 
 
 def run_episode(env, policy, seed: int, episode: int) -> EpisodeResult:

@@ -422,6 +422,15 @@ class PegInsertionEnv(gym.Env):
         """World position of the centre of the hole's mouth (m): ground truth, for scripted policies."""
         return self.data.site_xpos[self._hole_top].copy()
 
+    def body_poses(self) -> np.ndarray:
+        """(nbody, 4, 4) world-from-body transforms of every body now (body 0 is the world)."""
+        d = self.data
+        poses = np.zeros((self.model.nbody, 4, 4))
+        poses[:, :3, :3] = d.xmat.reshape(-1, 3, 3)
+        poses[:, :3, 3] = d.xpos
+        poses[:, 3, 3] = 1.0
+        return poses
+
     def raw_force_torque(self) -> np.ndarray:
         """The newest untared, noise-free F/T reading (MuJoCo's sign: flange on tool), sensor frame."""
         return self._ft_buffer[-1].copy()

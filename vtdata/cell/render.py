@@ -64,8 +64,47 @@ class CameraRenderer:
         depth = self._near / (1.0 - z * (1.0 - self._near / self._far))
         return rgb, np.minimum(depth, MAX_DEPTH).astype(np.float32)
 
+    def render_segmentation(self, data: mujoco.MjData) -> np.ndarray:
+        """(H, W) int32: the MuJoCo body id seen at each pixel, -1 where no geometry is (the sky).
+
+        A second pass with MuJoCo's segmentation colouring (each geom drawn in a
+        flat colour that encodes its index in the scene), decoded to bodies.
+        """
+        self._gl.make_current()
+        scene = self._scene
+        mujoco.mjv_updateScene(self.model, data, self._option, None, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, scene)
+        scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
+        scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+        try:
+            mujoco.mjr_render(self._viewport, scene, self._context)
+            mujoco.mjr_readPixels(self._rgb, None, self._viewport, self._context)
+        finally:
+            scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 0
+            scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 0
+        rgb = self._rgb[::-1].astype(np.int32)
+        index = rgb[..., 0] + rgb[..., 1] * 256 + rgb[..., 2] * 65536 - 1  # scene geom index, -1: none
+        lookup = np.full(scene.ngeom + 1, -1, dtype=np.int32)  # last slot: the background (-1)
+        for i in range(scene.ngeom):
+            g = scene.geoms[i]
+            if g.objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                lookup[i] = self.model.geom_bodyid[g.objid]
+        index = np.where((index >= 0) & (index < scene.ngeom), index, scene.ngeom)
+        return lookup[index]
+
+    def camera_to_world(self, data: mujoco.MjData) -> np.ndarray:
+        """4 x 4 world-from-camera transform. The camera looks along its -z, x right, y up."""
+        cam = self._camera.fixedcamid
+        pose = np.eye(4)
+        pose[:3, :3] = data.cam_xmat[cam].reshape(3, 3)
+        pose[:3, 3] = data.cam_xpos[cam]
+        return pose
+
     def intrinsics(self) -> np.ndarray:
-        """3 x 3 pinhole matrix in pixels: f = (H/2) / tan(fovy/2), principal point at the centre."""
+        """3 x 3 pinhole matrix in pixels: f = (H/2) / tan(fovy/2), principal point at the centre.
+
+        Pixel (row r, col c) has its centre at u = c + 0.5, v = r + 0.5 (row 0 at the top).
+        """
         fovy = np.deg2rad(self.model.cam_fovy[self._camera.fixedcamid])
         f = (self.size / 2) / np.tan(fovy / 2)
         c = self.size / 2
