@@ -173,6 +173,88 @@ def cmd_eval(args) -> dict:
     }
 
 
+# --- vt collect / label / merge -----------------------------------------------------
+def cmd_collect(args) -> dict:
+    from pathlib import Path
+
+    from vtdata.collect import CollectConfig, collect
+    from vtdata.labels import AlignmentParams, ContactParams
+
+    try:
+        config = CollectConfig(
+            policy=args.policy, pegs=tuple(args.peg), episodes=args.episodes, seed=args.seed,
+            first_episode=args.first_episode, heuristic_share=args.heuristic_share, max_steps=args.max_steps,
+            clearance_mm=args.clearance_mm, image_size=args.image_size,
+            contact=ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n),
+            alignment=AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.seed),
+        )
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.episodes, desc="collect", unit="ep", file=sys.stderr, disable=args.quiet,
+               dynamic_ncols=True)
+    counts = {"completed": 0, "inserted": 0, "touched": 0, "failed": 0}
+    frames = [0]
+    started = time.perf_counter()
+
+    def tick(summary):
+        counts[summary["outcome"]] += 1
+        frames[0] += summary["frames"]
+        rate = frames[0] / max(time.perf_counter() - started, 1e-9)
+        bar.set_postfix({"frames/s": f"{rate:.0f}", **counts}, refresh=False)
+        bar.update()
+
+    result = collect(config, Path(args.out), workers=args.workers, resume=args.resume, progress=tick,
+                     publish_every=args.publish_every)
+    bar.close()
+    print(f"wrote {args.out}: {result['episodes']} episodes, {result['frames']} frames"
+          + (f" in {result['seconds']:.1f} s ({result['frames_per_s']:.0f} frames/s, {args.workers} workers)"
+             if "seconds" in result else ""))
+    if "outcomes" in result:
+        print("outcomes: " + ", ".join(f"{k} {v}" for k, v in result["outcomes"].items())
+              + "; policies: " + ", ".join(f"{k} {v}" for k, v in result["policies"].items()))
+    return {"command": "collect", "out": args.out, **result}
+
+
+def cmd_label(args) -> dict:
+    from pathlib import Path
+
+    from vtdata.labels import AlignmentParams, ContactParams
+    from vtdata.merge import merge_datasets, read_info
+
+    try:
+        contact = ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n,
+                                filter_samples=args.contact_filter)
+        alignment = AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.shift_seed)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    source = Path(args.dataset)
+    read_info(source)
+    result = merge_datasets([source], Path(args.out), contact=contact, alignment=alignment,
+                            vt_meta={"relabeled_from": str(source.resolve())})
+    print(f"wrote {args.out}: {result['episodes']} episodes, {result['frames']} frames, labels recomputed "
+          f"(contact on {contact.on_force:g} N / off {contact.off_force:g} N, shifts "
+          f"{alignment.min_shift}..{alignment.max_shift} steps)")
+    return {"command": "label", "out": args.out, **result}
+
+
+def cmd_merge(args) -> dict:
+    from pathlib import Path
+
+    from vtdata.labels import AlignmentParams, ContactParams
+    from vtdata.merge import merge_datasets, read_info
+
+    sources = [Path(p) for p in args.datasets]
+    vt = (read_info(sources[0]).get("vt") or {}).get("labels") or {}
+    contact = ContactParams(**vt["contact"]) if "contact" in vt else ContactParams()
+    alignment = AlignmentParams(**vt["alignment"]) if "alignment" in vt else AlignmentParams()
+    result = merge_datasets(sources, Path(args.out), contact=contact, alignment=alignment,
+                            vt_meta={"merged_from": [str(p.resolve()) for p in sources]})
+    print(f"wrote {args.out}: {result['episodes']} episodes, {result['frames']} frames from {len(sources)} datasets")
+    return {"command": "merge", "out": args.out, **result}
+
+
 # --- vt bench ---------------------------------------------------------------------
 def cmd_bench_env(args) -> dict:
     from vtdata.cell.bench import bench_env, pin_to_one_core
@@ -268,6 +350,58 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=positive_int, default=1, help="worker processes (default: 1)")
     ev.set_defaults(func=cmd_eval)
 
+    from vtdata.collect import COLLECT_POLICIES
+
+    co = sub.add_parser("collect", parents=[common], help="roll out policies and write a labelled LeRobot dataset",
+                        description="Roll out scripted policies in the cell and write a finalized LeRobot v3.0 "
+                                    "dataset (20 fps) with automatic labels: optical flow from kinematics, "
+                                    "contact in the next control cycle from the F/T stream, time-misaligned "
+                                    "partners. Same seed and config give the same dataset whatever --workers. "
+                                    "Interrupted? Rerun with --resume.")
+    co.add_argument("--policy", choices=COLLECT_POLICIES, default="mixed",
+                    help="scripted policy; mixed draws one per episode (default: mixed)")
+    co.add_argument("--peg", type=peg_list, default=["square"], help="peg shape(s): all, one, or a comma list; "
+                    "episode i uses the (i mod n)-th (default: square)")
+    co.add_argument("--episodes", type=positive_int, required=True, help="number of episodes")
+    co.add_argument("--seed", type=non_negative_int, default=0, help="collection seed (default: 0)")
+    co.add_argument("--out", required=True, help="output dataset directory (must not exist, unless --resume)")
+    co.add_argument("--workers", type=positive_int, default=1, help="simulation processes (default: 1)")
+    co.add_argument("--resume", action="store_true", help="continue an interrupted collection into --out")
+    co.add_argument("--first-episode", type=non_negative_int, default=0,
+                    help="global index of the first episode, for shards collected on several machines "
+                         "(shard k of m episodes: --first-episode k*m); merge them with `vt merge`")
+    co.add_argument("--publish-every", type=float, default=10.0, metavar="SECONDS",
+                    help="while collecting, update --out with the finished episodes at most this often "
+                         "(default: 10; 0: after every episode)")
+    co.add_argument("--heuristic-share", type=float, default=0.5,
+                    help="mixed: share of episodes driven by the heuristic (default: 0.5)")
+    co.add_argument("--max-steps", type=positive_int, default=250, help="steps per episode at most (default: 250)")
+    co.add_argument("--clearance-mm", type=positive_float, default=2.0)
+    co.add_argument("--image-size", type=positive_int, default=128)
+    _label_args(co)
+    co.set_defaults(func=cmd_collect)
+
+    lb = sub.add_parser("label", parents=[common], help="recompute the labels that need no simulation",
+                        description="Write a copy of DATASET with the contact and misalignment labels "
+                                    "recomputed from new parameters (the flow needs the simulator and is kept).")
+    lb.add_argument("dataset", help="a vt dataset directory")
+    lb.add_argument("--out", required=True, help="output directory (must not exist)")
+    _label_args(lb)
+    lb.add_argument("--contact-filter", type=positive_int, default=4, help="moving-average samples (default: 4)")
+    lb.add_argument("--shift-seed", type=non_negative_int, default=0, help="seed of the partner draws (default: 0)")
+    lb.set_defaults(func=cmd_label)
+
+    mg = sub.add_parser("merge", parents=[common], help="merge vt datasets (e.g. shards from several machines)",
+                        description="Merge vt datasets in the order given into one. Episodes keep their data; "
+                                    "indices, tasks, misaligned partners and stats are recomputed.")
+    mg.add_argument("datasets", nargs="+", help="dataset directories, in order")
+    mg.add_argument("--out", required=True, help="output directory (must not exist)")
+    mg.set_defaults(func=cmd_merge)
+
+    from pipelines import datasets_cli
+
+    datasets_cli.register(sub, common)
+
     bench = sub.add_parser("bench", help="benchmarks that print figures measured side by side")
     bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", required=True, parser_class=_Parser)
     be = bench_sub.add_parser("env", parents=[common], help="env steps/s against its own floor, on one core",
@@ -295,21 +429,39 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _label_args(parser) -> None:
+    parser.add_argument("--contact-on-n", type=positive_float, default=2.0,
+                        help="contact heuristic: smoothed |F| above this turns contact on (N, default: 2)")
+    parser.add_argument("--contact-off-n", type=positive_float, default=1.0,
+                        help="contact heuristic: below this turns it off (N, default: 1)")
+    parser.add_argument("--shift-min", type=positive_int, default=2,
+                        help="misaligned partners: smallest time shift in steps (default: 2)")
+    parser.add_argument("--shift-max", type=positive_int, default=10,
+                        help="misaligned partners: largest time shift in steps (default: 10)")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable = args.func
+    from vtdata.store import StoreError
+
     try:
         result = func(args)
-    except (UsageError, ValueError) as exc:
+    except (UsageError, ValueError, FileExistsError, FileNotFoundError) as exc:
         print(f"vt {args.command}: error: {exc}", file=sys.stderr)
         _emit(args, {"command": args.command, "error": str(exc)})
         return 2
     except KeyboardInterrupt:
-        print(f"vt {args.command}: interrupted", file=sys.stderr)
+        hint = " (finished episodes are kept; rerun with --resume)" if args.command == "collect" else ""
+        print(f"vt {args.command}: interrupted{hint}", file=sys.stderr)
         return 130
+    except (RuntimeError, StoreError) as exc:  # a failure that is not the user's input
+        print(f"vt {args.command}: error: {exc}", file=sys.stderr)
+        _emit(args, {"command": args.command, "error": str(exc)})
+        return 1
     _emit(args, result)
-    return 0
+    return int(result.get("exit_code", 0)) if isinstance(result, dict) else 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,1 @@
+"""Dataset and model card templates (jinja2), rendered by vtdata.cards."""

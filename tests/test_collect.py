@@ -1,0 +1,195 @@
+"""Collection end to end: determinism across workers, crash safety, stock LeRobot loading."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from vtdata import schema
+from vtdata.collect import CollectConfig, collect, finished_shards, simulate_episode, work_dir
+from vtdata.labels import AlignmentParams, photometric_error
+from vtdata.merge import DatasetError, merge_datasets
+
+# As `vt collect --seed 3` makes it: the partner draws use the collection seed.
+CONFIG = CollectConfig(policy="mixed", pegs=("square", "triangle"), episodes=4, seed=3, max_steps=15,
+                       image_size=32, alignment=AlignmentParams(seed=3))
+
+
+def _tables(root: Path):
+    return [pq.read_table(f) for f in sorted((root / "data").rglob("*.parquet"))]
+
+
+def _episodes(root: Path):
+    return pq.read_table(root / "meta" / "episodes" / "chunk-000" / "file-000.parquet")
+
+
+def _load(root: Path):
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset("vt/test", root=root, video_backend="pyav")
+
+
+@pytest.fixture(scope="module")
+def collected(tmp_path_factory):
+    base = tmp_path_factory.mktemp("collect")
+    one = base / "one"
+    summary = collect(CONFIG, one, workers=1)
+    return one, summary
+
+
+@pytest.fixture(scope="module")
+def collected_two_workers(tmp_path_factory):
+    out = tmp_path_factory.mktemp("collect2") / "two"
+    collect(CONFIG, out, workers=2)
+    return out
+
+
+def test_summary_and_layout(collected):
+    root, summary = collected
+    assert summary["episodes"] == 4
+    assert summary["frames"] == sum(t.num_rows for t in _tables(root))
+    assert sum(summary["outcomes"].values()) == 4
+    assert not work_dir(root).exists()  # the staging area is gone once the dataset is final
+    info = json.loads((root / "meta" / "info.json").read_text())
+    assert info["codebase_version"] == "v3.0" and info["fps"] == 20
+    assert info["vt"]["config"]["seed"] == 3
+    assert info["vt"]["labels"]["alignment"]["max_shift"] == 10
+    assert len(info["vt"]["camera"]["intrinsics"]) == 3
+    assert set(schema.features(32)) <= set(info["features"])
+
+
+def test_stock_lerobot_loads_every_feature(collected):
+    root, summary = collected
+    ds = _load(root)
+    assert len(ds) == summary["frames"] and ds.num_episodes == 4
+    item = ds[3]
+    assert tuple(item[schema.RGB].shape) == (3, 32, 32)
+    assert tuple(item[schema.DEPTH].shape) == (1, 32, 32)
+    assert tuple(item[schema.FORCE_TORQUE].shape) == (32, 6)
+    assert tuple(item[schema.FLOW].shape) == (32, 32, 2)
+    assert item["task"] == schema.task_sentence("square")
+    assert ds[summary["frames"] - 1]["task"] == schema.task_sentence("triangle")
+
+
+def test_same_dataset_whatever_the_number_of_workers(collected, collected_two_workers):
+    one, _ = collected
+    two = collected_two_workers
+    for a, b in zip(_tables(one), _tables(two), strict=True):
+        assert a.equals(b)
+    assert _episodes(one).equals(_episodes(two))
+    assert (one / "meta" / "stats.json").read_text() == (two / "meta" / "stats.json").read_text()
+    da, db = _load(one), _load(two)
+    for i in range(len(da)):
+        for key in (schema.RGB, schema.DEPTH):
+            assert np.array_equal(da[i][key].numpy(), db[i][key].numpy()), (i, key)
+
+
+def test_partners_are_inside_their_episode_and_shifted_within_range(collected):
+    root, _ = collected
+    for table in _tables(root):
+        index = table.column("index").to_numpy()
+        partner = table.column(schema.PARTNER).to_numpy()
+        shift = table.column(schema.PARTNER_SHIFT).to_numpy()
+        ok = partner >= 0
+        assert ok.mean() > 0.7
+        assert np.all(partner[ok] == index[ok] + shift[ok])
+        assert np.all((2 <= np.abs(shift[ok])) & (np.abs(shift[ok]) <= 10))
+        assert np.all((partner[ok] >= index[0]) & (partner[ok] <= index[-1]))
+
+
+def test_flow_explains_the_next_frame_better_than_zero_flow():
+    # At 128 px a 1 cm step moves the arm by about a pixel; warp frame t+1 back by the flow.
+    config = CollectConfig(policy="heuristic", pegs=("round",), episodes=1, seed=1, max_steps=12)
+    frames, _ = simulate_episode(config, 0)
+    rgb, flow, mask = frames[schema.RGB], frames[schema.FLOW], frames[schema.FLOW_MASK][..., 0].astype(bool)
+    better, checked = 0, 0
+    for t in range(len(rgb) - 1):
+        moving = mask[t] & (np.linalg.norm(flow[t], axis=-1) > 0.5)
+        if moving.sum() < 20:
+            continue
+        img0, img1 = rgb[t].astype(np.float32), rgb[t + 1].astype(np.float32)
+        checked += 1
+        better += photometric_error(img0, img1, flow[t], moving) < 0.7 * photometric_error(
+            img0, img1, np.zeros_like(flow[t]), moving)
+    assert checked >= 5
+    assert better / checked >= 0.8
+
+
+def test_existing_output_is_never_overwritten(collected, tmp_path):
+    root, _ = collected
+    before = (root / "meta" / "info.json").read_bytes()
+    with pytest.raises(ValueError, match="exists and holds a finished dataset"):
+        collect(CONFIG, root)
+    assert (root / "meta" / "info.json").read_bytes() == before
+
+
+def test_resume_of_a_finished_collection_does_nothing(collected):
+    root, summary = collected
+    result = collect(CONFIG, root, resume=True)
+    assert result["simulated"] == 0 and result["frames"] == summary["frames"]
+
+
+def test_shards_from_two_machines_merge_into_the_single_run(collected, tmp_path):
+    first = CollectConfig(**{**CONFIG.__dict__, "episodes": 2})
+    second = CollectConfig(**{**CONFIG.__dict__, "episodes": 2, "first_episode": 2})
+    collect(first, tmp_path / "a")
+    collect(second, tmp_path / "b")
+    merge_datasets([tmp_path / "a", tmp_path / "b"], tmp_path / "ab", contact=CONFIG.contact,
+                   alignment=CONFIG.alignment)
+    for a, b in zip(_tables(collected[0]), _tables(tmp_path / "ab"), strict=True):
+        assert a.equals(b)
+    with pytest.raises(DatasetError, match="exists"):
+        merge_datasets([tmp_path / "a"], tmp_path / "ab")
+
+
+def _spawn_collect(out: Path, resume: bool) -> subprocess.Popen:
+    args = [sys.executable, "-m", "pipelines.cli", "collect", "--policy", CONFIG.policy, "--peg",
+            ",".join(CONFIG.pegs), "--episodes", str(CONFIG.episodes), "--seed", str(CONFIG.seed),
+            "--max-steps", str(CONFIG.max_steps), "--image-size", str(CONFIG.image_size), "--out", str(out),
+            "--publish-every", "0", "--quiet"]
+    return subprocess.Popen(args + (["--resume"] if resume else []), stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+
+
+def _kill_after(proc: subprocess.Popen, work: Path, shards: int, timeout: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout
+    while len(finished_shards(work)) < shards:
+        assert proc.poll() is None, "collection ended before it could be killed"
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+
+
+def test_kill_9_keeps_a_loadable_dataset_and_resume_completes_it(collected, tmp_path):
+    out = tmp_path / "killed"
+    work = work_dir(out)
+    for resume, after in ((False, 1), (True, 3)):
+        _kill_after(_spawn_collect(out, resume), work, after)
+        shards = finished_shards(work)
+        assert len(shards) >= after
+        if out.exists():  # what was published loads, and holds only finished episodes
+            ds = _load(out)
+            assert 1 <= ds.num_episodes <= len(shards)
+    with pytest.raises(ValueError, match="pass --resume"):
+        collect(CONFIG, out)
+    assert _spawn_collect(out, resume=True).wait(timeout=300) == 0
+    for a, b in zip(_tables(collected[0]), _tables(out), strict=True):
+        assert a.equals(b)
+    assert not work.exists()
+
+
+def test_resume_with_another_config_names_the_difference(tmp_path):
+    out = tmp_path / "x"
+    work_dir(out).mkdir(parents=True)
+    (work_dir(out) / "config.json").write_text(json.dumps(CONFIG.to_dict()))
+    other = CollectConfig(**{**CONFIG.__dict__, "max_steps": 16})
+    with pytest.raises(ValueError, match="these differ: max_steps"):
+        collect(other, out, resume=True)

@@ -1,0 +1,428 @@
+"""Collection: roll out scripted policies in the cell and write a labelled LeRobot v3.0 dataset.
+
+Design, for speed, determinism and crash safety:
+- Episode i is a pure function of (config, i): its peg, policy, box position and
+  noise come from the seed and i alone (vtdata.seeding), so the dataset is the
+  same whatever the number of workers, machines or restarts.
+- Each worker process simulates whole episodes, computes the optical-flow label
+  from the simulator's geometry, and writes each episode as its own finalized
+  LeRobot dataset (a "shard") into a work folder next to the output, renamed
+  into place only when complete. A killed worker loses at most the episode it
+  was writing.
+- The main process merges the finished shards into the output (vtdata.merge):
+  every few seconds while collecting (so an interrupted run leaves a dataset that
+  loads, with the episodes finished by then) and once at the end, in episode
+  order. The merge computes the labels that need no simulation (F/T contact,
+  misaligned partners).
+- `resume=True` keeps every finished shard and simulates only the missing
+  episodes; the result equals an uninterrupted run of the same config.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import math
+import multiprocessing
+import os
+import shutil
+import time
+import uuid
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from vtdata import schema
+from vtdata.cell.reward import Outcome
+from vtdata.cell.shapes import PEG_SHAPES
+from vtdata.labels import AlignmentParams, ContactParams, flow_from_kinematics
+from vtdata.merge import DENSE_LABELS_FILE, DatasetError, merge_datasets, read_info
+from vtdata.policies import POLICY_NAMES, make_policy
+from vtdata.provenance import code_version
+from vtdata.seeding import episode_generator, episode_seeds
+
+COLLECT_POLICIES = (*POLICY_NAMES, "mixed")
+SHARD_PREFIX = "ep-"
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """What a collection makes. Two runs with equal configs make identical datasets."""
+
+    policy: str = "mixed"  # random | heuristic | mixed
+    pegs: tuple[str, ...] = ("square",)  # episode i uses pegs[i % len(pegs)]
+    episodes: int = 20
+    seed: int = 0
+    first_episode: int = 0  # episode indices first_episode .. first_episode + episodes - 1 (for shards)
+    heuristic_share: float = 0.5  # mixed: probability that an episode is driven by the heuristic
+    max_steps: int = 250  # 20 Hz steps per episode at most (12.5 s)
+    clearance_mm: float = 2.0
+    image_size: int = 128
+    contact: ContactParams = field(default_factory=ContactParams)
+    alignment: AlignmentParams = field(default_factory=AlignmentParams)
+
+    def __post_init__(self):
+        if self.policy not in COLLECT_POLICIES:
+            raise ValueError(f"unknown policy {self.policy!r}; choose one of: {', '.join(COLLECT_POLICIES)}")
+        pegs = tuple(self.pegs)
+        bad = [p for p in pegs if p not in PEG_SHAPES]
+        if bad or not pegs:
+            raise ValueError(f"unknown peg {', '.join(map(repr, bad)) or '(none)'}; choose from: "
+                             f"{', '.join(PEG_SHAPES)}")
+        object.__setattr__(self, "pegs", pegs)
+        if not (isinstance(self.episodes, int) and self.episodes >= 1):
+            raise ValueError(f"episodes must be a whole number >= 1, got {self.episodes!r}")
+        if not (isinstance(self.seed, int) and self.seed >= 0):
+            raise ValueError(f"seed must be a whole number >= 0, got {self.seed!r}")
+        if not (isinstance(self.first_episode, int) and self.first_episode >= 0):
+            raise ValueError(f"first_episode must be a whole number >= 0, got {self.first_episode!r}")
+        if not (0.0 <= self.heuristic_share <= 1.0):
+            raise ValueError(f"heuristic_share must be in [0, 1], got {self.heuristic_share!r}")
+        if not (isinstance(self.max_steps, int) and 2 <= self.max_steps <= 5000):
+            raise ValueError(f"max_steps must be a whole number in [2, 5000], got {self.max_steps!r}")
+
+    @property
+    def indices(self) -> range:
+        """The global episode indices this collection simulates."""
+        return range(self.first_episode, self.first_episode + self.episodes)
+
+    def episode_plan(self, index: int) -> tuple[str, str]:
+        """(peg, policy) of episode `index`."""
+        peg = self.pegs[index % len(self.pegs)]
+        if self.policy != "mixed":
+            return peg, self.policy
+        draw = episode_generator(self.seed, index, 2).random()
+        return peg, "heuristic" if draw < self.heuristic_share else "random"
+
+    def cell_options(self, peg: str) -> dict:
+        return {"peg": peg, "clearance_mm": self.clearance_mm, "image_size": self.image_size,
+                "max_steps": self.max_steps}
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["pegs"] = list(self.pegs)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "CollectConfig":
+        d = dict(d)
+        d["pegs"] = tuple(d["pegs"])
+        d["contact"] = ContactParams(**d["contact"])
+        d["alignment"] = AlignmentParams(**d["alignment"])
+        return cls(**d)
+
+
+# --- one episode, in a worker -------------------------------------------------------
+_envs: dict = {}
+
+
+def _env_for(config: CollectConfig, peg: str):
+    from vtdata.cell.env import PegInsertionEnv
+
+    key = (peg, config.clearance_mm, config.image_size, config.max_steps)
+    if key not in _envs:
+        _envs[key] = PegInsertionEnv(**config.cell_options(peg))
+    return _envs[key]
+
+
+def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.ndarray], dict]:
+    """Roll out episode `index`; returns its frames (feature -> (T, ...) array) and a summary."""
+    peg, policy_name = config.episode_plan(index)
+    env = _env_for(config, peg)
+    policy = make_policy(policy_name, env.config.max_displacement)
+    env_seed, rng = episode_seeds(config.seed, index)
+    obs, info = env.reset(seed=env_seed)
+    policy.reset(rng, info)
+    renderer = env.renderer
+    intrinsics = renderer.intrinsics()
+    cam_to_world = renderer.camera_to_world(env.data)
+    bodies, poses = renderer.render_segmentation(env.data), env.body_poses()
+    columns: dict[str, list] = {key: [] for key in schema.features(config.image_size)}
+    bound = env.config.max_displacement
+    while True:
+        action = np.clip(np.asarray(policy.act(obs, info), dtype=np.float64), -bound, bound)
+        next_obs, reward, terminated, truncated, next_info = env.step(action)
+        next_bodies, next_poses = renderer.render_segmentation(env.data), env.body_poses()
+        flow, valid = flow_from_kinematics(obs["depth"][..., 0], bodies, poses, next_poses, intrinsics,
+                                           cam_to_world, depth1=next_obs["depth"][..., 0])
+        done = terminated or truncated
+        frame = {
+            schema.RGB: obs["rgb"],
+            schema.DEPTH: obs["depth"],
+            schema.STATE: obs["proprio"],
+            schema.FORCE_TORQUE: obs["ft"],
+            schema.ACTION: action.astype(np.float32),
+            schema.REWARD: np.array([reward], np.float32),
+            schema.DONE: np.array([done]),
+            schema.SUCCESS: np.array([next_info["completed"]]),
+            schema.FLOW: flow.astype(np.float32),
+            schema.FLOW_MASK: valid[..., None].astype(np.uint8),
+            schema.CONTACT_NEXT: np.array([False]),  # computed from the F/T stream at merge time
+            schema.PARTNER: np.array([-1], np.int64),  # ditto
+            schema.PARTNER_SHIFT: np.array([0], np.int64),
+            schema.TRUTH_CONTACT_NEXT: np.array([next_info["contact"]]),
+            schema.TRUTH_PEG_POS: info["peg_pos_in_hole"].astype(np.float32),
+            schema.TRUTH_PEG_QUAT: info["peg_quat_in_hole"].astype(np.float32),
+            schema.TRUTH_OUTCOME: np.array([Outcome[info["outcome"].upper()].value], np.int64),
+            schema.POLICY: np.array([schema.POLICY_IDS[policy_name]], np.int64),
+        }
+        for key, value in frame.items():
+            columns[key].append(value)
+        obs, info, bodies, poses = next_obs, next_info, next_bodies, next_poses
+        if done:
+            break
+    frames = {key: np.stack(values) for key, values in columns.items()}
+    summary = {"index": index, "peg": peg, "policy": policy_name, "frames": len(frames[schema.ACTION]),
+               "outcome": info["outcome"], "sim_fault": info["sim_fault"], "env_seed": env_seed}
+    return frames, summary
+
+
+def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
+    """Write one episode as a finalized LeRobot dataset at `root` (which must not exist)."""
+    from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
+    from lerobot.datasets import dataset_writer
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    # lerobot 0.6.1 runs an HF datasets map over every row to embed image bytes even
+    # when a dataset has no image features (ours has videos only): about 7 ms a frame
+    # of pure overhead. Skip it exactly when there is nothing to embed.
+    features = schema.shard_features(config.image_size)
+    if not any(f["dtype"] == "image" for f in features.values()):
+        dataset_writer.embed_images = _no_images_to_embed
+    dataset = LeRobotDataset.create(
+        repo_id="vt/shard", fps=schema.FPS, features=features, root=root,
+        robot_type="kuka_iiwa7", use_videos=True,
+        rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast"),
+        depth_encoder=DepthEncoderConfig(), streaming_encoding=True,
+    )
+    task = schema.task_sentence(summary["peg"])
+    n = summary["frames"]
+    written = [k for k in frames if k not in schema.DENSE_LABELS]
+    for t in range(n):
+        frame = {key: frames[key][t] for key in written}
+        frame["task"] = task
+        dataset.add_frame(frame)
+    dataset.save_episode()
+    dataset.finalize()
+    # The dense labels go beside the shard; the merge adds them as columns.
+    np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_LABELS})
+    (root / "meta" / "vt_episode.json").write_text(json.dumps(summary))
+
+
+def _no_images_to_embed(dataset):
+    return dataset
+
+
+def _shard_dir(work: Path, index: int) -> Path:
+    return work / "episodes" / f"{SHARD_PREFIX}{index:06d}"
+
+
+def collect_episode(config: CollectConfig, work: str, index: int) -> dict:
+    """Worker task: simulate episode `index` and publish its shard atomically. Returns its summary."""
+    _quiet_encoders()
+    if os.environ.get("OMP_NUM_THREADS") == "1":
+        import torch
+
+        torch.set_num_threads(1)
+    final = _shard_dir(Path(work), index)
+    tmp = final.parent / f".{final.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:6]}"
+    started = time.perf_counter()
+    frames, summary = simulate_episode(config, index)
+    try:
+        write_shard(frames, summary, config, tmp)
+        os.rename(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    summary["seconds"] = time.perf_counter() - started
+    return summary
+
+
+def _quiet_encoders() -> None:
+    """x265 and libx264 print a screenful per episode; keep the progress bar readable."""
+    try:
+        import av
+
+        av.logging.set_level(av.logging.ERROR)
+    except Exception:  # logging is cosmetic
+        pass
+
+
+# --- the whole collection ---------------------------------------------------------
+@contextlib.contextmanager
+def _one_thread_per_worker():
+    """Workers are the parallelism: keep the rasterizer, BLAS, torch and x265 from each
+    starting a thread per core (K workers x 2 cores of threads thrash a 2-core machine)."""
+    names = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+    saved = {n: os.environ.get(n) for n in names}
+    for n in names:
+        os.environ.setdefault(n, "1")
+    try:
+        yield
+    finally:
+        for n, v in saved.items():
+            if v is None:
+                os.environ.pop(n, None)
+            else:
+                os.environ[n] = v
+
+
+
+def work_dir(out: Path) -> Path:
+    return out.parent / f".{out.name}.vt-work"
+
+
+def finished_shards(work: Path) -> dict[int, Path]:
+    episodes = work / "episodes"
+    found = {}
+    if episodes.is_dir():
+        for p in episodes.iterdir():
+            if p.name.startswith(SHARD_PREFIX) and (p / "meta" / "vt_episode.json").is_file():
+                found[int(p.name[len(SHARD_PREFIX):])] = p
+    return found
+
+
+def _vt_meta(config: CollectConfig, intrinsics_and_extrinsics: dict) -> dict:
+    return {
+        "generator": "vt collect",
+        "config": config.to_dict(),
+        "code_version": code_version(),
+        "seed": config.seed,
+        "episode_seeds": "episode i: env reset seed and policy generator from numpy SeedSequence([seed, i, 0|1])",
+        "camera": intrinsics_and_extrinsics,
+        "label_definitions": {
+            schema.FLOW: "per-pixel image motion from frame t to t+1 of the surface point seen at t, from depth, "
+                         "per-pixel body identity and body poses (pixels; x = columns right, y = rows down)",
+            schema.FLOW_MASK: "1 where the moved point stays in the image, in front of the camera, and is not "
+                              "occluded at t+1 (depth test)",
+            schema.CONTACT_NEXT: "F/T heuristic: hysteresis on the smoothed force magnitude of the window "
+                                 "observed at t+1 (the last frame uses its own window)",
+            schema.PARTNER: "frame whose F/T and proprioception form a time-misaligned pair with this frame's "
+                            "images; shifts in [min_shift, max_shift] steps, sign drawn per frame",
+            schema.TRUTH_CONTACT_NEXT: "simulator: the tool touched the box during the transition t -> t+1",
+        },
+    }
+
+
+def _camera_meta(config: CollectConfig) -> dict:
+    env = _env_for(config, config.pegs[0])
+    env.reset(seed=0)
+    r = env.renderer
+    return {"name": schema.CAMERA, "width": config.image_size, "height": config.image_size,
+            "intrinsics": r.intrinsics().tolist(), "camera_to_world": r.camera_to_world(env.data).tolist(),
+            "convention": "camera looks along its -z, x right, y up; pixel (row r, col c) centre at "
+                          "(c + 0.5, r + 0.5); depth along the optical axis (m), at most 3 m"}
+
+
+def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool = False,
+            publish_every: float = 10.0, progress: Callable[[dict], None] | None = None) -> dict:
+    """Collect `config.episodes` episodes into the dataset `out`; returns a summary.
+
+    Raises ValueError for a bad request (an existing output without resume, a
+    resume with another config). A worker crash or Ctrl-C publishes what finished
+    and re-raises; `resume=True` continues.
+    """
+    out = Path(out)
+    work = work_dir(out)
+    config_file = work / "config.json"
+    if out.exists() and not work.exists():
+        if resume:
+            info = read_info(out)
+            if (info.get("vt") or {}).get("config") == config.to_dict():
+                return {"episodes": info["total_episodes"], "frames": info["total_frames"], "simulated": 0,
+                        "note": "already complete"}
+        raise ValueError(f"{out} exists and holds a finished dataset; choose another --out (nothing was "
+                         f"overwritten)")
+    if work.exists():
+        if not resume:
+            raise ValueError(f"{out} has an unfinished collection ({work}); pass --resume to continue it, or "
+                             f"delete {work} to start over")
+        saved = json.loads(config_file.read_text()) if config_file.exists() else None
+        if saved != config.to_dict():
+            diff = sorted(k for k in config.to_dict() if saved is None or saved.get(k) != config.to_dict()[k])
+            raise ValueError(f"--resume needs the same configuration as the interrupted run; these differ: "
+                             f"{', '.join(diff)}")
+        for stale in (work / "episodes").glob(f".{SHARD_PREFIX}*"):
+            shutil.rmtree(stale, ignore_errors=True)  # shards a killed worker left half-written
+    else:
+        (work / "episodes").mkdir(parents=True)
+        tmp = config_file.with_suffix(".tmp")
+        tmp.write_text(json.dumps(config.to_dict(), indent=2))
+        os.rename(tmp, config_file)
+
+    _quiet_encoders()
+    meta = _vt_meta(config, _camera_meta(config))
+    tasks = [schema.task_sentence(p) for p in dict.fromkeys(config.pegs)]
+    done = finished_shards(work)
+    todo = [i for i in config.indices if i not in done]
+    started = time.perf_counter()
+    summaries: list[dict] = []
+    last_publish = time.monotonic()
+    published = len(done)
+
+    def publish() -> None:
+        nonlocal last_publish, published
+        shards = finished_shards(work)
+        if shards and (len(shards) != published or not out.exists()):
+            merge_datasets([shards[i] for i in sorted(shards)], out, contact=config.contact,
+                           alignment=config.alignment, vt_meta=meta, replace=True, tasks=tasks,
+                           episode_cache=work / "merged")
+            published = len(shards)
+        last_publish = time.monotonic()
+
+    def finished(summary: dict) -> None:
+        summaries.append(summary)
+        if progress:
+            progress(summary)
+        if time.monotonic() - last_publish >= publish_every:
+            publish()
+
+    try:
+        if workers <= 1:
+            for i in todo:
+                finished(collect_episode(config, str(work), i))
+        else:
+            ctx = multiprocessing.get_context("spawn")
+            with _one_thread_per_worker(), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                pending = {pool.submit(collect_episode, config, str(work), i) for i in todo}
+                while pending:
+                    complete, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in complete:
+                        finished(fut.result())
+    except BrokenProcessPool as exc:
+        publish()
+        raise RuntimeError(f"a collection worker died ({exc}); {len(finished_shards(work))} finished episodes "
+                           f"are kept in {out}; rerun with --resume to complete the collection") from None
+    except BaseException:
+        publish()
+        raise
+    shards = finished_shards(work)
+    missing = [i for i in config.indices if i not in shards]
+    if missing:
+        raise RuntimeError(f"episodes {missing[:10]} did not finish; rerun with --resume")
+    ordered = [shards[i] for i in config.indices]
+    episodes = [json.loads((p / "meta" / "vt_episode.json").read_text()) for p in ordered]
+    result = merge_datasets(ordered, out, contact=config.contact, alignment=config.alignment, vt_meta=meta,
+                            replace=True, tasks=tasks, episode_cache=work / "merged")
+    shutil.rmtree(work)
+    elapsed = time.perf_counter() - started
+    frames_new = sum(s["frames"] for s in summaries)
+    outcomes = {label: sum(e["outcome"] == label for e in episodes) for label in ("completed", "inserted",
+                                                                                   "touched", "failed")}
+    result.update(
+        outcomes=outcomes,
+        policies={p: sum(e["policy"] == p for e in episodes) for p in POLICY_NAMES},
+        sim_faults=sum(bool(e["sim_fault"]) for e in episodes),
+        simulated=len(summaries),
+        seconds=round(elapsed, 2),
+        frames_per_s=round(frames_new / elapsed, 1) if elapsed > 0 else math.nan,
+    )
+    return result
+
+
+__all__ = ["CollectConfig", "collect", "simulate_episode", "DatasetError"]

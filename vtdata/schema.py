@@ -1,0 +1,116 @@
+"""The dataset schema: LeRobot v3.0 features of a vt collection, as data.
+
+Conventions (LeRobot's where it has them):
+- `observation.images.front` RGB video, `observation.images.front_depth` depth
+  map (metres, LeRobot's 12-bit log-quantized depth video), `observation.state`
+  proprioception, `observation.force_torque` the F/T window, `action` the
+  commanded displacement, `next.reward` / `next.done` / `next.success` for the
+  transition from this frame to the next.
+- `label.*`: automatic self-supervision targets (kept out of `observation.*`,
+  which stock LeRobot policies would treat as inputs).
+- `truth.*`: the simulator's ground truth, for analysis and for reporting how
+  well the labels agree with it; never an input.
+- `info.*`: bookkeeping per frame (which scripted policy acted).
+Frame t holds the observation at t, the action taken at t and the labels of the
+transition t -> t+1.
+"""
+
+from __future__ import annotations
+
+from vtdata.cell.env import FT_WINDOW, PROPRIO_DIM
+from vtdata.cell.reward import OUTCOME_LABELS
+from vtdata.cell.shapes import PEG_SHAPES
+
+FPS = 20
+CAMERA = "front"
+RGB = f"observation.images.{CAMERA}"
+DEPTH = f"observation.images.{CAMERA}_depth"
+STATE = "observation.state"
+FORCE_TORQUE = "observation.force_torque"
+ACTION = "action"
+REWARD = "next.reward"
+DONE = "next.done"
+SUCCESS = "next.success"
+FLOW = "label.flow"
+FLOW_MASK = "label.flow_mask"
+CONTACT_NEXT = "label.contact_next"
+PARTNER = "label.misaligned_partner"
+PARTNER_SHIFT = "label.misaligned_shift"
+TRUTH_CONTACT_NEXT = "truth.contact_next"
+TRUTH_PEG_POS = "truth.peg_pos_in_hole"
+TRUTH_PEG_QUAT = "truth.peg_quat_in_hole"
+TRUTH_OUTCOME = "truth.outcome"
+POLICY = "info.policy"
+
+POLICY_IDS = {"random": 0, "heuristic": 1}
+STATE_NAMES = ["tip_x", "tip_y", "tip_z", "tip_vx", "tip_vy", "tip_vz",
+               "tip_qw", "tip_qx", "tip_qy", "tip_qz", "tip_wx", "tip_wy", "tip_wz"]
+FT_NAMES = ["fx", "fy", "fz", "tx", "ty", "tz"]
+
+
+def task_sentence(peg: str) -> str:
+    """The `task` string of every frame of an episode with this peg."""
+    if peg not in PEG_SHAPES:
+        raise ValueError(f"unknown peg {peg!r}; choose one of: {', '.join(PEG_SHAPES)}")
+    article = "an" if peg[0] in "aeiou" else "a"
+    return f"Insert {article} {peg} peg into the matching hole in the box."
+
+
+# Written by vt itself rather than through lerobot's writer (its per-row embedding pass costs
+# about 9 ms a frame for a 128 x 128 x 2 field): see vtdata.merge.
+DENSE_LABELS = (FLOW, FLOW_MASK)
+
+
+def shard_features(image_size: int) -> dict[str, dict]:
+    """The features a collection worker writes through lerobot: all but DENSE_LABELS."""
+    return {k: v for k, v in features(image_size).items() if k not in DENSE_LABELS}
+
+
+def features(image_size: int) -> dict[str, dict]:
+    """LeRobot feature specs (dtype, shape, names, description) for images of image_size pixels."""
+    s = image_size
+    assert len(STATE_NAMES) == PROPRIO_DIM
+    return {
+        RGB: {"dtype": "video", "shape": (s, s, 3), "names": ["height", "width", "channels"],
+              "description": "fixed camera 'front', RGB"},
+        DEPTH: {"dtype": "video", "shape": (s, s, 1), "names": ["height", "width", "channels"],
+                "info": {"is_depth_map": True},
+                "description": "fixed camera 'front', depth along the optical axis (m), at most 3 m"},
+        STATE: {"dtype": "float32", "shape": (PROPRIO_DIM,), "names": STATE_NAMES,
+                "description": "peg tip, world frame: position (m), linear velocity (m/s), orientation "
+                               "quaternion (w, x, y, z), angular velocity (rad/s)"},
+        FORCE_TORQUE: {"dtype": "float32", "shape": (FT_WINDOW, 6), "names": ["samples", "axes"],
+                       "description": "last 32 wrist F/T readings at 1 kHz, oldest first: force (N) and torque "
+                                      "(N m) the environment exerts on the tool, sensor frame (= world frame "
+                                      "with the peg straight down), tared at reset, with noise"},
+        ACTION: {"dtype": "float32", "shape": (3,), "names": ["dx", "dy", "dz"],
+                 "description": "commanded displacement of the tip's goal at this step (m, world frame)"},
+        REWARD: {"dtype": "float32", "shape": (1,), "names": None,
+                 "description": "staged reward of the transition from this frame to the next"},
+        DONE: {"dtype": "bool", "shape": (1,), "names": None,
+               "description": "the episode ends after this frame's transition"},
+        SUCCESS: {"dtype": "bool", "shape": (1,), "names": None,
+                  "description": "the transition ends with a completed insertion"},
+        FLOW: {"dtype": "float32", "shape": (s, s, 2), "names": ["height", "width", "uv"],
+               "description": "optical flow from this frame to the next caused by the action, from kinematics "
+                              "(pixels: columns right, rows down)"},
+        FLOW_MASK: {"dtype": "uint8", "shape": (s, s, 1), "names": ["height", "width", "valid"],
+                    "description": "1 where the flow is defined (not occluded at t+1, stays in the image)"},
+        CONTACT_NEXT: {"dtype": "bool", "shape": (1,), "names": None,
+                       "description": "contact in the next control cycle, detected from the F/T stream"},
+        PARTNER: {"dtype": "int64", "shape": (1,), "names": None,
+                  "description": "global index of the frame whose F/T and proprioception pair with this "
+                                 "frame's images as a time-misaligned sample (-1: none)"},
+        PARTNER_SHIFT: {"dtype": "int64", "shape": (1,), "names": None,
+                        "description": "partner frame index minus this frame index (steps)"},
+        TRUTH_CONTACT_NEXT: {"dtype": "bool", "shape": (1,), "names": None,
+                             "description": "simulator truth: the tool touches the box during the transition"},
+        TRUTH_PEG_POS: {"dtype": "float32", "shape": (3,), "names": ["x", "y", "z"],
+                        "description": "peg tip relative to the centre of the hole's mouth (m, world axes)"},
+        TRUTH_PEG_QUAT: {"dtype": "float32", "shape": (4,), "names": ["w", "x", "y", "z"],
+                         "description": "peg orientation relative to the hole frame"},
+        TRUTH_OUTCOME: {"dtype": "int64", "shape": (1,), "names": None,
+                        "description": "outcome so far: " + ", ".join(f"{i} {o}" for i, o in enumerate(OUTCOME_LABELS))},
+        POLICY: {"dtype": "int64", "shape": (1,), "names": None,
+                 "description": "scripted policy that acted: " + ", ".join(f"{v} {k}" for k, v in POLICY_IDS.items())},
+    }
