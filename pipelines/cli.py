@@ -270,6 +270,21 @@ def cmd_bench_env(args) -> dict:
     return result
 
 
+def cmd_bench_collect(args) -> dict:
+    from vtdata.bench_collect import bench_collect
+
+    workers = tuple(sorted({1, args.workers}))
+    result = bench_collect(episodes=args.episodes, max_steps=args.max_steps, image_size=args.image_size,
+                           workers=workers)
+    for run in result["runs"]:
+        print(f"{run['workers']} worker{'s' if run['workers'] > 1 else ' '}: {run['frames_per_s']:7.1f} labelled "
+              f"frames/s end to end ({run['frames']} frames in {run['seconds']:.1f} s, finalized dataset)")
+    print("speed-up over 1 worker: " + ", ".join(f"{k} workers {v:.2f}x" for k, v in result["speedup"].items()
+                                                 if k != "1"))
+    result["command"] = "bench collect"
+    return result
+
+
 # --- vt render --------------------------------------------------------------------
 def cmd_render(args) -> dict:
     import cv2
@@ -415,6 +430,15 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--image-size", type=positive_int, default=128)
     be.add_argument("--seed", type=non_negative_int, default=0)
     be.set_defaults(func=cmd_bench_env)
+    bc = bench_sub.add_parser("collect", parents=[common], help="labelled frames/s into a finalized dataset",
+                              description="Collect the same dataset with 1 and with --workers workers and report "
+                                          "labelled frames/s end to end (start-up, simulation, labels, encoding, "
+                                          "merge) for each, and the speed-up.")
+    bc.add_argument("--workers", type=positive_int, default=2, help="worker count to compare with 1 (default: 2)")
+    bc.add_argument("--episodes", type=positive_int, default=12, help="episodes per run (default: 12)")
+    bc.add_argument("--max-steps", type=positive_int, default=200, help="frames per episode (default: 200)")
+    bc.add_argument("--image-size", type=positive_int, default=128)
+    bc.set_defaults(func=cmd_bench_collect)
 
     rd = sub.add_parser("render", parents=[common], help="save what the camera sees as a PNG",
                         description="Reset the cell, optionally run the heuristic for a few steps, and save "

@@ -193,3 +193,20 @@ def test_resume_with_another_config_names_the_difference(tmp_path):
     other = CollectConfig(**{**CONFIG.__dict__, "max_steps": 16})
     with pytest.raises(ValueError, match="these differ: max_steps"):
         collect(other, out, resume=True)
+
+
+def test_push_to_the_store_and_pull_back_identically(collected, tmp_path, monkeypatch):
+    from vtdata.store import LocalStore, content_hash, parse_ref
+
+    root, summary = collected
+    monkeypatch.setenv("VT_HOME", str(tmp_path / "home"))
+    store = LocalStore()
+    manifest = store.publish(root, "pegs", "v1")
+    assert manifest["content_hash"] == content_hash(root)
+    path, immutable_id = store.resolve(parse_ref("pegs@v1"))
+    pulled, pulled_hash = store.pull(parse_ref("pegs@v1"), tmp_path / "pulled")
+    assert pulled_hash == immutable_id == content_hash(pulled) == content_hash(root)
+    ds = _load(pulled)
+    assert len(ds) == summary["frames"]
+    with pytest.raises(ValueError, match="immutable"):
+        store.publish(root, "pegs", "v1")

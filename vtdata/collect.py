@@ -197,8 +197,12 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
     dataset = LeRobotDataset.create(
         repo_id="vt/shard", fps=schema.FPS, features=features, root=root,
         robot_type="kuka_iiwa7", use_videos=True,
+        # Per-episode encoding (not streaming): lerobot's streaming encoder updates quantile
+        # histograms on every frame, where the per-episode path samples frames for stats; it
+        # costs 4.4 instead of 6.2 ms of CPU a frame. x265's ultrafast preset (still lossless)
+        # takes 4 ms a frame less than its default for a 1.8x larger depth video.
         rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast"),
-        depth_encoder=DepthEncoderConfig(), streaming_encoding=True,
+        depth_encoder=DepthEncoderConfig(preset="ultrafast"), streaming_encoding=False, image_writer_threads=2,
     )
     task = schema.task_sentence(summary["peg"])
     n = summary["frames"]

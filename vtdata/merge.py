@@ -118,6 +118,16 @@ def _relabel(table: pa.Table, partner: np.ndarray, shift: np.ndarray, contact: C
     }
 
 
+DENSE_STATS_STRIDE = 4
+
+
+def _stats_view(labels: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The label arrays stats are computed on: the dense (H, W, c) fields on every 4th pixel in
+    each direction (as lerobot samples images for their stats; exact stats of 16k values a frame
+    cost 2 ms a frame), the rest whole."""
+    return {k: v[:, ::DENSE_STATS_STRIDE, ::DENSE_STATS_STRIDE] if v.ndim == 4 else v for k, v in labels.items()}
+
+
 def _put_columns(table: pa.Table, arrays: dict[str, np.ndarray], hf_schema: pa.Schema) -> pa.Table:
     """Set (or add) columns from numpy arrays, typed as the target schema says."""
     for key, values in arrays.items():
@@ -282,7 +292,7 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
             _link_videos(src, info, ep, tmp, video_keys, chunk, file)
             for key in video_keys:
                 row[f"videos/{key}/chunk_index"], row[f"videos/{key}/file_index"] = chunk, file
-            label_stats = compute_episode_stats(labels, {key: features[key] for key in labels})
+            label_stats = compute_episode_stats(_stats_view(labels), {key: features[key] for key in labels})
             for feature, values in label_stats.items():
                 for stat, value in values.items():
                     row[f"stats/{feature}/{stat}"] = np.asarray(value).tolist()

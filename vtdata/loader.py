@@ -1,0 +1,527 @@
+"""Training samples for the vision-and-touch representation, read straight from a vt LeRobot v3.0 dataset.
+
+`LeRobotDataset.__getitem__` converts Arrow rows to Python lists for every
+array feature (40-65 ms a frame for a 128 x 128 x 2 flow field) and seeks and
+decodes both videos for every frame. `TrainingSamples` instead works an episode
+at a time: the first sample of an episode reads the episode's parquet columns
+once into numpy (`vtdata.merge.column_to_numpy`) and decodes its two video files
+sequentially once, then every frame of that episode is an in-memory slice. Each
+process (main or DataLoader worker) keeps its own LRU of decoded episodes,
+bounded in bytes (`cache_mb`); nothing is decoded before the first sample, so a
+`TrainingSamples` is cheap to pickle into spawn workers.
+
+Decoding matches lerobot's reader: RGB frames are picked by the same
+nearest-timestamp rule (`from_timestamp + timestamp`, tolerance 1e-4 s) and
+scaled as `uint8 -> float32 / 255`; depth is decoded as gray12le with PyAV and
+dequantized with lerobot's own `dequantize_depth` and the `DepthEncoderConfig`
+recorded in the feature's info (metres, i.e. `depth_output_unit="m"`). The RGB
+decoder is torchcodec when it is installed (2x faster than PyAV here, same
+pixels), else PyAV; depth always uses PyAV (torchcodec has no 12-bit gray
+output, and lerobot falls back to PyAV for depth too).
+
+Access patterns: sequential order and any order that stays within a few
+episodes at a time are cheap (each episode is decoded once per pass). A fully
+random order over more episodes than the cache holds decodes an episode for
+almost every sample; use `EpisodeBlockSampler`, which shuffles episodes and
+then frames within blocks of `block_episodes` episodes. With a DataLoader of K
+workers every worker sees every block, so each episode is decoded up to K times
+per epoch and each worker's cache should hold `block_episodes` episodes. Use
+`multiprocessing_context="spawn"` (as lerobot-train does): forking a process
+that has already decoded video can hang.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterator, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+
+from vtdata import schema
+from vtdata.merge import DatasetError, column_to_numpy, read_episodes, read_info, read_parquet
+
+TOLERANCE_S = 1e-4  # lerobot's default tolerance between a query timestamp and a decoded frame
+DEFAULT_CACHE_MB = 512.0  # per process; a 128 px, 250-frame episode takes about 66 MB decoded
+VIDEO_BACKENDS = ("auto", "torchcodec", "pyav")
+
+# The parquet columns an episode load reads (the truth.* and info.* columns are not needed).
+_COLUMNS = ("index", "timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.FLOW,
+            schema.FLOW_MASK, schema.CONTACT_NEXT, schema.PARTNER)
+SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
+               "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
+
+
+def _required_features(height: int, width: int) -> dict[str, tuple[str, tuple | None]]:
+    """feature -> (dtype, shape or None) that TrainingSamples needs, for images of height x width."""
+    spec = schema.features(height)
+    out: dict[str, tuple[str, tuple | None]] = {schema.RGB: ("video", (height, width, 3)),
+                                                 schema.DEPTH: ("video", (height, width, 1))}
+    for key in (schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER):
+        out[key] = (spec[key]["dtype"], tuple(spec[key]["shape"]))
+    out[schema.FLOW] = ("float32", (height, width, 2))
+    out[schema.FLOW_MASK] = ("uint8", (height, width, 1))
+    return out
+
+
+@dataclass(frozen=True)
+class _EpisodeRef:
+    """Where one episode's rows and frames are (plain data: pickled into workers)."""
+
+    episode_index: int
+    length: int
+    start: int  # dataset_from_index
+    stop: int  # dataset_to_index
+    data_path: Path
+    video_paths: tuple[Path, Path]  # RGB, depth
+    video_ranges: tuple[tuple[float, float], tuple[float, float]]  # (from_timestamp, to_timestamp) each
+
+
+class _Episode:
+    """One episode decoded into memory."""
+
+    __slots__ = ("ref", "index", "state", "ft", "action", "flow", "flow_mask", "contact", "partner",
+                 "ee_next", "rgb", "depth", "nbytes")
+
+    def nbytes_total(self) -> int:
+        tensors = [getattr(self, k) for k in ("index", "state", "ft", "action", "flow", "flow_mask", "contact",
+                                               "ee_next", "rgb", "depth")]
+        return self.partner.nbytes + sum(t.numel() * t.element_size() for t in tensors)
+
+
+def _match_frames(decoded_ts: np.ndarray, query_ts: np.ndarray, path: Path) -> np.ndarray:
+    """For every query timestamp, the position of the nearest decoded frame (lerobot's rule)."""
+    if decoded_ts.size == 0:
+        raise DatasetError(f"{path}: no frames could be decoded in [{query_ts.min():.4f}, {query_ts.max():.4f}] s; "
+                           f"the video is shorter than its episode (re-create or re-pull the dataset)")
+    order = np.argsort(decoded_ts, kind="stable")
+    sorted_ts = decoded_ts[order]
+    right = np.clip(np.searchsorted(sorted_ts, query_ts), 1, sorted_ts.size - 1) if sorted_ts.size > 1 else \
+        np.zeros(query_ts.shape, dtype=np.int64)
+    left = np.maximum(right - 1, 0)
+    pick = np.where(np.abs(sorted_ts[left] - query_ts) <= np.abs(sorted_ts[right] - query_ts), left, right)
+    error = np.abs(sorted_ts[pick] - query_ts)
+    if (error >= TOLERANCE_S).any():
+        worst = int(np.argmax(error))
+        raise DatasetError(f"{path}: no decoded frame within {TOLERANCE_S} s of timestamp {query_ts[worst]:.4f} s "
+                           f"(nearest {sorted_ts[pick[worst]]:.4f} s); the video does not match its episode's "
+                           f"timestamps (re-create or re-pull the dataset)")
+    return order[pick]
+
+
+def _decode_pyav(path: Path, first: float, last: float, fmt: str) -> tuple[list[np.ndarray], np.ndarray]:
+    """Frames (as ndarrays in `fmt`) and their timestamps from `first` to `last` s, decoding forward once."""
+    import av
+
+    frames, stamps = [], []
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        if first > 0:  # as lerobot does: nearest keyframe at or before `first`, with one frame of margin
+            container.seek(round(first / stream.time_base) - 1, backward=True, any_frame=False, stream=stream)
+        for frame in container.decode(stream):
+            if frame.pts is None:
+                continue
+            ts = float(frame.pts * stream.time_base)
+            if ts < first - 0.5:  # far before the range (after a seek to an earlier keyframe)
+                continue
+            frames.append(frame.to_ndarray(format=fmt))
+            stamps.append(ts)
+            if ts >= last:
+                break
+    return frames, np.asarray(stamps, dtype=np.float64)
+
+
+def _decode_rgb(path: Path, query_ts: np.ndarray, video_range: tuple[float, float], backend: str) -> torch.Tensor:
+    """(n, 3, H, W) uint8 frames nearest to `query_ts`."""
+    first, last = float(query_ts.min()), float(query_ts.max())
+    if backend == "torchcodec":
+        from torchcodec.decoders import VideoDecoder
+
+        decoder = VideoDecoder(str(path), seek_mode="approximate", num_ffmpeg_threads=1)
+        end = decoder.metadata.end_stream_seconds
+        start = max(0.0, min(video_range[0], first))
+        stop = min(max(video_range[1], last + 1e-3), end) if end is not None else max(video_range[1], last + 1e-3)
+        batch = decoder.get_frames_played_in_range(start, stop)
+        frames, stamps = batch.data, batch.pts_seconds.numpy().astype(np.float64)
+        return frames[torch.from_numpy(_match_frames(stamps, query_ts, path))].contiguous()
+    arrays, stamps = _decode_pyav(path, first, last, "rgb24")
+    pick = _match_frames(stamps, query_ts, path)
+    return torch.from_numpy(np.stack([arrays[i] for i in pick])).permute(0, 3, 1, 2).contiguous()
+
+
+def _decode_depth(path: Path, query_ts: np.ndarray, depth_params: dict) -> torch.Tensor:
+    """(n, 1, H, W) float32 metres, decoded and dequantized exactly as lerobot's reader does."""
+    from lerobot.datasets.depth_utils import dequantize_depth
+
+    arrays, stamps = _decode_pyav(path, float(query_ts.min()), float(query_ts.max()), "gray12le")
+    pick = _match_frames(stamps, query_ts, path)
+    codes = torch.from_numpy(np.stack([arrays[i] for i in pick])).unsqueeze(1)  # (n, 1, H, W) uint16
+    return dequantize_depth(codes, output_unit="m", **depth_params).contiguous()
+
+
+def _default_backend() -> str:
+    import importlib.util
+
+    if importlib.util.find_spec("torchcodec") is None:
+        return "pyav"
+    try:
+        from torchcodec.decoders import VideoDecoder  # noqa: F401  (needs FFmpeg's shared libraries)
+    except Exception:  # torchcodec installed without usable FFmpeg libraries: lerobot falls back to PyAV too
+        return "pyav"
+    return "torchcodec"
+
+
+class TrainingSamples(Dataset):
+    """Training samples of a vt dataset, one per frame of the selected episodes.
+
+    `root`: a vt LeRobot v3.0 dataset directory. `episodes`: episode indices to
+    use (default all; e.g. one side of `episode_split`); samples are their
+    frames in dataset order, so sample i is the i-th frame of the selected
+    episodes (its dataset-wide index is the sample's `index`). `image_size`: if
+    given, the dataset's images must be this many pixels square. `cache_mb`:
+    bound on the decoded episodes each process keeps (at least one is always
+    kept). `video_backend`: "auto" (torchcodec if usable, else PyAV),
+    "torchcodec" or "pyav", for RGB; depth always decodes with PyAV.
+
+    A sample is a dict of tensors: rgb (3, H, W) float32 in [0, 1]; depth
+    (1, H, W) float32 m; ft (32, 6); proprio (13,) = observation.state; action
+    (3,); flow (2, H, W) (channels first: u columns right, v rows down, pixels);
+    flow_mask (1, H, W) 0/1; contact_next (); ee_next (3,), the next frame's
+    end-effector position in the same episode (the last frame: its own);
+    ft_partner (32, 6) and proprio_partner (13,) of frame label.misaligned_partner
+    (this frame's own where there is none); has_partner () 1/0 (all float32);
+    episode_index, index () int64.
+    """
+
+    def __init__(self, root: str | Path, episodes: Sequence[int] | None = None, *, image_size: int | None = None,
+                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto"):
+        self.root = Path(root)
+        info = read_info(self.root)
+        features = info.get("features") or {}
+        missing = [k for k in (schema.RGB, schema.DEPTH, schema.FLOW, schema.FLOW_MASK, schema.STATE,
+                               schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
+                   if k not in features]
+        if missing:
+            raise DatasetError(f"{self.root} is not a vt dataset: {self.root / 'meta' / 'info.json'} lacks the "
+                               f"features {missing}; collect one with `vt collect` (or relabel an older vt "
+                               f"dataset with `vt label`)")
+        height, width = (int(v) for v in features[schema.RGB]["shape"][:2])
+        for key, (dtype, shape) in _required_features(height, width).items():
+            have_dtype, have_shape = features[key].get("dtype"), tuple(features[key].get("shape") or ())
+            if have_dtype != dtype or (shape is not None and have_shape != shape):
+                raise DatasetError(f"{self.root}: feature {key!r} is {have_dtype} {list(have_shape)}, vt's loader "
+                                   f"needs {dtype} {list(shape or [])}; the dataset was not made by this version "
+                                   f"of `vt collect` (re-collect it)")
+        depth_info = features[schema.DEPTH].get("info") or {}
+        if not depth_info.get("is_depth_map"):
+            raise DatasetError(f"{self.root}: feature {schema.DEPTH!r} is not a depth map (its info lacks "
+                               f"is_depth_map: true); re-collect the dataset with `vt collect`")
+        if image_size is not None and (height, width) != (image_size, image_size):
+            raise ValueError(f"{self.root} has {height}x{width} px images ({schema.RGB}); image_size={image_size} "
+                             f"was asked for: pass image_size={height} or use a dataset collected with "
+                             f"--image-size {image_size}")
+        if video_backend not in VIDEO_BACKENDS:
+            raise ValueError(f"unknown video_backend {video_backend!r}; choose one of: {', '.join(VIDEO_BACKENDS)}")
+        if not cache_mb > 0:
+            raise ValueError(f"cache_mb must be > 0, got {cache_mb!r}")
+        self.image_size = (height, width)
+        self.fps = int(info["fps"])
+        self.cache_bytes = int(cache_mb * 2**20)
+        self.video_backend = _default_backend() if video_backend == "auto" else video_backend
+        self._depth_params = _depth_params(depth_info)
+
+        table = read_episodes(self.root)
+        refs: dict[int, _EpisodeRef] = {}
+        keys = (schema.RGB, schema.DEPTH)
+        for ep in table.to_pylist():
+            e = int(ep["episode_index"])
+            try:
+                data = self.root / info["data_path"].format(chunk_index=ep["data/chunk_index"],
+                                                            file_index=ep["data/file_index"])
+                videos = tuple(self.root / info["video_path"].format(
+                    video_key=k, chunk_index=ep[f"videos/{k}/chunk_index"], file_index=ep[f"videos/{k}/file_index"])
+                    for k in keys)
+                ranges = tuple((float(ep[f"videos/{k}/from_timestamp"]), float(ep[f"videos/{k}/to_timestamp"]))
+                               for k in keys)
+            except KeyError as exc:
+                raise DatasetError(f"{self.root}: meta/episodes lacks the column {exc.args[0]!r}; the dataset is "
+                                   f"not a finalized LeRobot v3.0 video dataset (re-create or re-pull it)") from None
+            refs[e] = _EpisodeRef(e, int(ep["length"]), int(ep["dataset_from_index"]), int(ep["dataset_to_index"]),
+                                  data, videos, ranges)  # type: ignore[arg-type]
+        self._refs = refs
+        all_ids = sorted(refs)
+        if episodes is None:
+            chosen = all_ids
+        else:
+            chosen = sorted({int(e) for e in episodes})
+            unknown = [e for e in chosen if e not in refs]
+            if unknown:
+                raise ValueError(f"episodes {unknown} are not in {self.root} (it has episodes "
+                                 f"{all_ids[0]}..{all_ids[-1]})" if all_ids else f"{self.root} has no episodes")
+        if not chosen:
+            raise ValueError(f"no episodes selected from {self.root}")
+        for e in chosen:
+            ref = refs[e]
+            for path in (ref.data_path, *ref.video_paths):
+                if not path.is_file():
+                    raise DatasetError(f"{path} is missing (episode {e}); the dataset is incomplete: re-pull or "
+                                       f"re-create it")
+        self.episodes: list[int] = chosen
+        lengths = np.array([refs[e].length for e in chosen], dtype=np.int64)
+        self.episode_starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)  # sample positions
+        # Every episode's dataset index range, to find a partner frame's episode.
+        self._all_ids = np.array(all_ids, dtype=np.int64)
+        self._all_starts = np.array([refs[e].start for e in all_ids], dtype=np.int64)
+        self._reset_caches()
+
+    # --- per-process state --------------------------------------------------------
+    def _reset_caches(self) -> None:
+        self._cache: OrderedDict[int, _Episode] = OrderedDict()
+        self._cached_bytes = 0
+        self._light: OrderedDict[int, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()  # partner episodes' state, F/T
+        self.stats = {"episode_loads": 0, "load_seconds": 0.0, "parquet_seconds": 0.0, "rgb_seconds": 0.0,
+                      "depth_seconds": 0.0}
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        for key in ("_cache", "_cached_bytes", "_light", "stats"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._reset_caches()
+
+    # --- the Dataset protocol -----------------------------------------------------
+    def __len__(self) -> int:
+        return int(self.episode_starts[-1])
+
+    def locate(self, i: int) -> tuple[int, int]:
+        """(episode index, frame index within it) of sample i."""
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"sample {i} out of range for {n} samples")
+        i = int(i) % n
+        pos = int(np.searchsorted(self.episode_starts, i, side="right")) - 1
+        return self.episodes[pos], i - int(self.episode_starts[pos])
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        e, t = self.locate(i)
+        ep = self._episode(e)
+        partner = int(ep.partner[t])
+        if partner >= 0:
+            ft_p, state_p = self._frame_numeric(ep, partner)
+        else:
+            ft_p, state_p = ep.ft[t], ep.state[t]
+        return {
+            "rgb": ep.rgb[t].to(torch.float32) / 255,
+            "depth": ep.depth[t].clone(),
+            "ft": ep.ft[t].clone(),
+            "proprio": ep.state[t].clone(),
+            "action": ep.action[t].clone(),
+            "flow": ep.flow[t].permute(2, 0, 1).contiguous(),
+            "flow_mask": ep.flow_mask[t].permute(2, 0, 1).to(torch.float32),
+            "contact_next": ep.contact[t].clone(),
+            "ee_next": ep.ee_next[t].clone(),
+            "ft_partner": ft_p.clone(),
+            "proprio_partner": state_p.clone(),
+            "has_partner": torch.tensor(float(partner >= 0), dtype=torch.float32),
+            "episode_index": torch.tensor(e, dtype=torch.int64),
+            "index": ep.index[t].clone(),
+        }
+
+    # --- episodes ------------------------------------------------------------------
+    def _episode(self, e: int) -> _Episode:
+        ep = self._cache.get(e)
+        if ep is not None:
+            self._cache.move_to_end(e)
+            return ep
+        ep = self._load(self._refs[e])
+        self._cache[e] = ep
+        self._cached_bytes += ep.nbytes
+        while self._cached_bytes > self.cache_bytes and len(self._cache) > 1:
+            _, old = self._cache.popitem(last=False)
+            self._cached_bytes -= old.nbytes
+        return ep
+
+    def _read_rows(self, ref: _EpisodeRef, columns: Sequence[str]) -> dict[str, np.ndarray]:
+        """The episode's rows of `columns` as flat numpy arrays, in frame order."""
+        table = read_parquet_columns(ref.data_path, [*dict.fromkeys(["index", "episode_index", *columns])])
+        if table.num_rows != ref.length:  # a file shared with other episodes: keep this one's rows
+            import pyarrow.compute as pc
+
+            table = table.filter(pc.equal(table.column("episode_index"), ref.episode_index))
+        if table.num_rows != ref.length:
+            raise DatasetError(f"{ref.data_path}: episode {ref.episode_index} has {table.num_rows} rows, "
+                               f"meta/episodes says {ref.length}; the dataset is damaged (re-create or re-pull it)")
+        arrays = {c: column_to_numpy(table.column(c)) for c in dict.fromkeys(["index", *columns])}
+        order = np.argsort(arrays["index"], kind="stable")
+        if not np.array_equal(arrays["index"][order], np.arange(ref.start, ref.stop)):
+            raise DatasetError(f"{ref.data_path}: episode {ref.episode_index}'s index column is not "
+                               f"{ref.start}..{ref.stop - 1} as meta/episodes says; the dataset is damaged")
+        index = arrays["index"]
+        if index.size > 1 and not (np.diff(index) > 0).all():  # rows out of frame order: sort them
+            n = ref.length
+            arrays = {c: a.reshape(n, -1)[order].reshape(a.shape) for c, a in arrays.items()}
+        return arrays
+
+    def _load(self, ref: _EpisodeRef) -> _Episode:
+        started = time.perf_counter()
+        h, w = self.image_size
+        n = ref.length
+        rows = self._read_rows(ref, _COLUMNS)
+        parsed = time.perf_counter()
+        ep = _Episode()
+        ep.ref = ref
+        with warnings.catch_warnings():  # arrow's buffers are read-only; the cache never writes to them
+            warnings.simplefilter("ignore", UserWarning)
+            tensors = {c: torch.from_numpy(a) for c, a in rows.items()}
+        ep.index = tensors["index"]
+        ep.state = tensors[schema.STATE].reshape(n, -1).to(torch.float32)
+        ep.ft = tensors[schema.FORCE_TORQUE].reshape(n, -1, 6).to(torch.float32)
+        ep.action = tensors[schema.ACTION].reshape(n, -1).to(torch.float32)
+        ep.flow = tensors[schema.FLOW].reshape(n, h, w, 2).to(torch.float32)
+        ep.flow_mask = tensors[schema.FLOW_MASK].reshape(n, h, w, 1)
+        ep.contact = tensors[schema.CONTACT_NEXT].reshape(n).to(torch.float32)
+        ep.partner = rows[schema.PARTNER].reshape(n).astype(np.int64, copy=False)
+        ee = ep.state[:, :3]
+        ep.ee_next = torch.cat([ee[1:], ee[-1:]]) if n else ee.clone()
+        ts = rows["timestamp"].reshape(n).astype(np.float64)
+        (rgb_path, depth_path), (rgb_range, depth_range) = ref.video_paths, ref.video_ranges
+        ep.rgb = _decode_rgb(rgb_path, rgb_range[0] + ts, rgb_range, self.video_backend)
+        decoded_rgb = time.perf_counter()
+        ep.depth = _decode_depth(depth_path, depth_range[0] + ts, self._depth_params)
+        done = time.perf_counter()
+        for path, frames, channels in ((rgb_path, ep.rgb, 3), (depth_path, ep.depth, 1)):
+            if tuple(frames.shape) != (n, channels, h, w):
+                raise DatasetError(f"{path}: decoded frames are {tuple(frames.shape[1:])}, the dataset's features "
+                                   f"say {(channels, h, w)}; the video does not match meta/info.json")
+        ep.nbytes = ep.nbytes_total()
+        s = self.stats
+        s["episode_loads"] += 1
+        s["load_seconds"] += done - started
+        s["parquet_seconds"] += parsed - started
+        s["rgb_seconds"] += decoded_rgb - parsed
+        s["depth_seconds"] += done - decoded_rgb
+        return ep
+
+    def _frame_numeric(self, ep: _Episode, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(F/T window, state) of the frame with dataset index `index`."""
+        ref = ep.ref
+        if ref.start <= index < ref.stop:
+            return ep.ft[index - ref.start], ep.state[index - ref.start]
+        pos = int(np.searchsorted(self._all_starts, index, side="right")) - 1
+        other = self._refs[int(self._all_ids[pos])] if pos >= 0 else None
+        if other is None or not other.start <= index < other.stop:
+            raise DatasetError(f"{self.root}: episode {ref.episode_index} names partner frame {index}, which is in "
+                               f"no episode; relabel the dataset with `vt label`")
+        cached = self._cache.get(other.episode_index)
+        if cached is not None:
+            return cached.ft[index - other.start], cached.state[index - other.start]
+        light = self._light.get(other.episode_index)
+        if light is None:
+            rows = self._read_rows(other, (schema.FORCE_TORQUE, schema.STATE))
+            light = (torch.tensor(rows[schema.FORCE_TORQUE].reshape(other.length, -1, 6), dtype=torch.float32),
+                     torch.tensor(rows[schema.STATE].reshape(other.length, -1), dtype=torch.float32))
+            self._light[other.episode_index] = light
+            while len(self._light) > 16:
+                self._light.popitem(last=False)
+        return light[0][index - other.start], light[1][index - other.start]
+
+    def cached_episodes(self) -> list[int]:
+        """Episodes this process holds decoded, least recently used first."""
+        return list(self._cache)
+
+
+def read_parquet_columns(path: Path, columns: Sequence[str]):
+    """Read only `columns` of a parquet file, with vt's error for damaged files."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    try:
+        return pq.read_table(path, columns=list(columns))
+    except (OSError, pa.ArrowInvalid) as exc:
+        if "No match for FieldRef" in str(exc) or "not found" in str(exc).lower():
+            raise DatasetError(f"{path} lacks some of the columns {list(columns)}: {exc} (the data files do not "
+                               f"match meta/info.json; re-create the dataset)") from None
+        return read_parquet(path)  # raises DatasetError with vt's message for a damaged file
+
+
+def _depth_params(depth_info: dict) -> dict:
+    """The dequantization parameters lerobot's reader uses for this depth feature."""
+    from lerobot.configs.video import DepthEncoderConfig
+
+    config = DepthEncoderConfig.from_video_info(depth_info)
+    return {"depth_min": float(config.depth_min), "depth_max": float(config.depth_max),
+            "shift": float(config.shift), "use_log": bool(config.use_log)}
+
+
+class EpisodeBlockSampler(Sampler[int]):
+    """A shuffling sampler that keeps decoding cheap: episodes in random order, taken `block_episodes` at a
+    time, and the frames of each block in random order.
+
+    Each episode is decoded once per epoch (per DataLoader worker) as long as the
+    cache holds `block_episodes` episodes. `set_epoch(k)` changes the order;
+    the order is a function of (seed, epoch) alone. shuffle=False gives the
+    sequential order.
+    """
+
+    def __init__(self, samples: TrainingSamples, block_episodes: int = 4, *, shuffle: bool = True, seed: int = 0):
+        if not (isinstance(block_episodes, int) and block_episodes >= 1):
+            raise ValueError(f"block_episodes must be a whole number >= 1, got {block_episodes!r}")
+        self.starts = np.asarray(samples.episode_starts, dtype=np.int64)
+        self.block_episodes = block_episodes
+        self.shuffle = shuffle
+        self.seed = int(seed)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def __len__(self) -> int:
+        return int(self.starts[-1])
+
+    def __iter__(self) -> Iterator[int]:
+        count = len(self.starts) - 1
+        rng = np.random.default_rng([self.seed, self.epoch])
+        order = rng.permutation(count) if self.shuffle else np.arange(count)
+        for b in range(0, count, self.block_episodes):
+            block = np.concatenate([np.arange(self.starts[p], self.starts[p + 1]) for p in order[b:b + self.block_episodes]])
+            if self.shuffle:
+                rng.shuffle(block)
+            yield from block.tolist()
+
+
+def episode_split(root: str | Path, val_fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
+    """(train episode indices, validation episode indices): a deterministic split by episode, never by frame.
+
+    The two lists are sorted, disjoint and together cover every episode of `root`.
+    The validation side has round(val_fraction * episodes) episodes, at least one
+    when val_fraction > 0, and the train side keeps at least one; which episodes
+    depends only on the dataset's episode indices, val_fraction and seed.
+    """
+    try:
+        val_fraction = float(val_fraction)
+    except (TypeError, ValueError):
+        raise ValueError(f"val_fraction must be a number in [0, 1), got {val_fraction!r}") from None
+    if not 0.0 <= val_fraction < 1.0:
+        raise ValueError(f"val_fraction must be in [0, 1), got {val_fraction!r}")
+    if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+        raise ValueError(f"seed must be a whole number >= 0, got {seed!r}")
+    read_info(root)
+    ids = sorted(int(e) for e in read_episodes(Path(root)).column("episode_index").to_pylist())
+    n = len(ids)
+    n_val = int(round(val_fraction * n))
+    if val_fraction > 0:
+        if n < 2:
+            raise ValueError(f"{root} has {n} episode(s): a validation split needs at least 2")
+        n_val = min(max(n_val, 1), n - 1)
+    perm = np.random.default_rng([int(seed), 0x5EED]).permutation(n)
+    val = sorted(ids[i] for i in perm[:n_val])
+    chosen = set(val)
+    return [e for e in ids if e not in chosen], val
