@@ -413,9 +413,10 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--out", required=True, help="output directory (must not exist)")
     mg.set_defaults(func=cmd_merge)
 
-    from pipelines import datasets_cli
+    from pipelines import datasets_cli, inspect_cli
 
     datasets_cli.register(sub, common)
+    inspect_cli.register(sub, common)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures measured side by side")
     bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", required=True, parser_class=_Parser)

@@ -37,20 +37,32 @@ def test_unknown_policy_names_the_choices():
         make_policy("greedy", 0.01)
 
 
-def test_tight_clearance_is_stable_and_walls_barely_penetrate():
+def test_tight_clearance_is_stable():
     env = PegInsertionEnv(peg="square", clearance_mm=0.2, image_size=32)
     policy = make_policy("heuristic", env.config.max_displacement)
-    obs, info = env.reset(seed=0)
-    policy.reset(np.random.default_rng(0), info)
-    deepest = 0.0
-    for _ in range(500):
-        obs, _, term, trunc, info = env.step(policy.act(obs, info))
-        d = env.data
-        if d.ncon:
-            deepest = min(deepest, float(d.contact.dist[: d.ncon].min()))
-        if term or trunc:
-            break
+    results = [run_episode(env, policy, seed=0, episode=i) for i in range(2)]
     env.close()
-    assert info["sim_fault"] == ""
-    assert info["outcome"] == "completed"
-    assert deepest > -0.00005  # under 0.05 mm, half the 0.1 mm radial gap
+    assert [r.sim_fault for r in results] == ["", ""]
+    assert [r.outcome for r in results] == ["completed", "completed"]
+
+
+@pytest.mark.parametrize("peg, lead, limit", [("square", 0.004, 0.035e-3), ("square", 0.01, 0.06e-3),
+                                               ("round", 0.01, 0.04e-3)])
+def test_walls_barely_yield_when_the_peg_is_shoved_into_them(peg, lead, limit):
+    """A 0.2 mm clearance leaves a 0.1 mm gap per side; a hard shove must not eat it."""
+    env = PegInsertionEnv(peg=peg, clearance_mm=0.2, image_size=32)
+    env.reset(seed=0)
+    env.teleport_tip(env.hole_position() + np.array([0.0, 0.0, -0.02]))  # halfway down the hole
+    deepest, pushes = 0.0, 0
+    for step in range(20):  # move the goal 2 x lead (at most 10 mm) beyond the +x wall, then hold it
+        _, _, _, _, info = env.step(np.array([lead, 0.0, 0.0]) if step < 2 else np.zeros(3))
+        d = env.data
+        walls = np.abs(d.contact.frame[: d.ncon, 2]) < 0.5  # contact normals that are horizontal
+        if walls.any():
+            pushes += 1
+            deepest = min(deepest, float(d.contact.dist[: d.ncon][walls].min()))
+    force_x = env._tare[0] - env.raw_force_torque()[0]
+    env.close()
+    assert info["sim_fault"] == "" and pushes >= 15
+    assert force_x < -30.0  # the wall pushes back along -x with tens of newtons
+    assert deepest > -limit

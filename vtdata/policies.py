@@ -3,9 +3,10 @@
 A policy is reset once per episode with the episode's random generator and the
 env's first `info`, then maps (observation, info) to an action: a tip
 displacement in metres (world frame) within the env's max_displacement.
-Both read only the observation plus the hole position that `info` reports
-(the simulator's ground truth, standing in for perception of the box pose);
-the heuristic adds its own perception error to it.
+Both read only the observation plus what `info` reports of the cell: the hole
+position (the simulator's ground truth, standing in for perception of the box
+pose; the heuristic adds its own perception error) and, for the heuristic, the
+impedance controller's goal.
 """
 
 from __future__ import annotations
@@ -67,12 +68,14 @@ class HeuristicConfig:
     align_tolerance: float = 0.0015  # m, xy error to start descending
     descend_speed: float = 0.004  # m per step
     contact_force: float = 3.0  # N, |F_z| that means the peg is on something
-    press_depth: float = 0.0015  # m, goal below the tip while searching (about 7 N)
+    search_force: float = 7.0  # N, F_z held while searching (force-regulated goal, see _regulate)
+    search_z_speed: float = 0.0003  # m per step of goal motion per unit of relative force error
     spiral_pitch: float = 0.0003  # m, radius gained per turn (< the clearance it must find)
     spiral_step: float = 0.0007  # m, arc length per step
     spiral_max_radius: float = 0.006  # m, restart the search beyond this (6 x perception_noise)
     inserted_depth: float = 0.003  # m, tip this far below the mouth counts as in the hole
-    insert_speed: float = 0.004  # m per step
+    insert_speed: float = 0.003  # m per step, down while the peg slides freely
+    insert_force: float = 30.0  # N, F_z at which the push down stops growing
     stall_steps: int = 10  # steps without 0.5 mm of progress in the hole before a wiggle
     wiggle_lift: float = 0.002  # m, how far a wiggle backs out
 
@@ -88,6 +91,7 @@ class HeuristicPolicy:
         self._spiral_angle = 0.0
         self._best_z = math.inf
         self._stall = 0
+        self._goal = None
 
     def reset(self, rng: np.random.Generator, info: dict) -> None:
         c = self.config
@@ -97,13 +101,26 @@ class HeuristicPolicy:
         self._spiral_angle = 0.0
         self._best_z = math.inf
         self._stall = 0
+        self._goal = None
 
-    def _toward(self, tip: np.ndarray, target: np.ndarray) -> np.ndarray:
-        return np.clip(target - tip, -self.max_displacement, self.max_displacement)
+    @staticmethod
+    def _regulate(force_z: float, target: float, speed: float) -> float:
+        """Goal motion along z that drives the measured F_z to `target` (N): down at `speed` (m per
+        step) with no force, still at the target, up above it. The env's goal accumulates actions,
+        so commanding "tip minus a depth" every step would press ever harder (up to the 10 mm goal
+        lead, about 100 N); regulating on the F/T reading holds the force instead. The gain,
+        speed / target, stays below 1 / (tip stiffness, about 10 N/mm) to keep the loop stable."""
+        return -speed * float(np.clip((target - force_z) / target, -1.0, 1.0))
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
-        c = self.config
         tip = obs["proprio"][:3].astype(float)
+        self._goal = np.asarray(info["goal_pos"], float)
+        return np.clip(self._act(tip, obs), -self.max_displacement, self.max_displacement)
+
+    def _act(self, tip: np.ndarray, obs: dict) -> np.ndarray:
+        """The displacement of the controller's goal (info["goal_pos"]): steering the goal rather
+        than the tip lets x and y go to a point exactly, and stay compliant in the hole."""
+        c = self.config
         force_z = float(np.mean(obs["ft"][-8:, 2]))
         hole = self._hole
         in_hole = tip[2] < hole[2] - c.inserted_depth and np.linalg.norm(tip[:2] - hole[:2]) < 0.015
@@ -114,15 +131,13 @@ class HeuristicPolicy:
             target = hole + np.array([0.0, 0.0, c.hover])
             if np.linalg.norm(tip[:2] - hole[:2]) < c.align_tolerance and abs(tip[2] - target[2]) < 0.003:
                 self.phase = Phase.DESCEND
-            return self._toward(tip, target)
+            return target - self._goal
         if self.phase is Phase.DESCEND:
             if force_z > c.contact_force:
                 self.phase = Phase.SEARCH
                 self._spiral_angle = 0.0
             else:
-                a = self._toward(tip, np.r_[hole[:2], tip[2]])
-                a[2] = -c.descend_speed
-                return a
+                return np.r_[hole[:2] - self._goal[:2], -c.descend_speed]
         if self.phase is Phase.SEARCH:
             # Archimedean spiral r = pitch * angle / 2pi, constant arc length per step.
             r = c.spiral_pitch * self._spiral_angle / (2 * math.pi)
@@ -130,23 +145,23 @@ class HeuristicPolicy:
             if r > c.spiral_max_radius:
                 self._spiral_angle = 0.0
             target_xy = hole[:2] + r * np.array([math.cos(self._spiral_angle), math.sin(self._spiral_angle)])
-            a = self._toward(tip, np.r_[target_xy, tip[2] - c.press_depth])
-            return a
-        # INSERT: push down; x and y stay compliant (the walls guide the peg). When
-        # the peg stops going down (jammed by a tilt), back out a little and retry.
+            return np.r_[target_xy - self._goal[:2], self._regulate(force_z, c.search_force, c.search_z_speed)]
+        # INSERT: push down with a bounded force; x and y follow the tip (the goal is put where
+        # the walls hold the peg, so nothing presses it sideways into a jam). When the peg stops
+        # going down anyway, back out a little and retry.
         if tip[2] < self._best_z - 0.0005:
             self._best_z = tip[2]
             self._stall = 0
         else:
             self._stall += 1
-        a = np.zeros(3)
+        a = np.r_[tip[:2] - self._goal[:2], 0.0]
         if self._stall >= c.stall_steps:
             self._stall = 0
             self._best_z = math.inf
             a[2] = c.wiggle_lift
         else:
-            a[2] = -c.insert_speed
-        return np.clip(a, -self.max_displacement, self.max_displacement)
+            a[2] = self._regulate(force_z, c.insert_force, c.insert_speed)
+        return a
 
 
 def make_policy(name: str, max_displacement: float):

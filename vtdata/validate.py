@@ -12,12 +12,13 @@ Six checks, each "ok", "warn" or "fail" with a one-line detail that carries the 
   shape; timestamp = frame_index / fps; contiguous episode, frame and global indices.
 - flow: three tests of the optical-flow label.
   photometric: on a bounded sample of frame pairs (t, t+1), warping frame t+1 back by the flow
-  must explain frame t clearly better than zero flow on the pixels the flow moves (ratio of
-  labels.photometric_error with the flow to that with zero flow; median over pairs <= 0.8). The
-  images are compared on luma: the videos store chroma at half resolution (yuv420p), and the codec
-  smear of the colour channels would hide the motion. Nearest-neighbour warping only moves a pixel
-  whose flow rounds to another pixel, so at small image sizes (about 64 px, where a 1 cm step is
-  half a pixel) there is nothing to judge and the test warns.
+  must explain frame t clearly better than zero flow on the valid pixels the flow moves by at least
+  a pixel (ratio of labels.photometric_error with the flow to that with zero flow; median over
+  pairs <= 0.8). The images are compared on luma: the videos store chroma at half resolution
+  (yuv420p), and the codec smear of the colour channels hides the motion. The warp is
+  nearest-neighbour, which cannot represent sub-pixel motion, so pixels moving less than 1 px are
+  left out (see FLOW_MIN_PX); below about 128 px, where a 1 cm step moves the arm by less than a
+  pixel, few pairs are left to judge and the test warns.
   tip: the flow on the peg near the tip's projection must match the image motion of the tip
   computed from observation.state and the recorded camera (any image size; median error <= 30 %).
   zero: the flow may not be zero everywhere while the tip moved >= 1 mm.
@@ -49,7 +50,11 @@ STATUSES = ("ok", "warn", "fail")
 DEFAULT_MAX_PAIRS = 64  # frame pairs decoded for the photometric flow test, over the whole dataset
 DEFAULT_PAIRS_PER_EPISODE = 4
 
-FLOW_MIN_PX = 0.5  # a pixel "moves" when |flow| exceeds this and its nearest-neighbour target is another pixel
+# A pixel "moves" (for the photometric test) when |flow| >= 1 px. Nearest-neighbour warping rounds a
+# 0.5-1 px flow to a whole pixel, an overshoot of up to 100 %; with the renderer's hard edges and the
+# codec the zero-flow error is then as often the smaller one (median ratio 1.4 on a correct 96-px
+# dataset, 0.81 on a correct 128-px one at a 0.5 px threshold; 0.32 at 1 px, 5.0 with wrong flow).
+FLOW_MIN_PX = 1.0
 FLOW_MIN_MOVING = 20  # moving pixels a pair needs to be judged photometrically
 FLOW_MIN_PAIRS = 3  # judged pairs needed for a verdict
 FLOW_MAX_RATIO = 0.8  # median photometric ratio (flow / zero flow) above this fails
@@ -375,14 +380,28 @@ def _structure(ctx: _Context, stock_load: bool) -> Check:
             numbers["lerobot_opens"] = True
         except Exception as exc:
             numbers["lerobot_opens"] = False
-            problems.append(f"the stock LeRobotDataset cannot load it ({type(exc).__name__}: "
-                            f"{str(exc).splitlines()[0] if str(exc) else ''})")
+            problems.append(f"the stock LeRobotDataset cannot load it ({_explain(exc)})")
     if problems:
         return Check("structure", "fail", "; ".join(problems), numbers)
     detail = (f"LeRobot {info.get('codebase_version')}: {info.get('total_episodes')} episodes, "
               f"{info.get('total_frames')} frames, {len(list((root / 'data').rglob('*.parquet')))} data files "
               f"readable, counts agree, {len(video_keys)} videos per episode; {loaded}")
     return Check("structure", "ok", detail, numbers)
+
+
+def _explain(exc: BaseException) -> str:
+    """'Type: message' of an exception and of its root cause, one line each part, shortened."""
+
+    def line(e: BaseException) -> str:
+        lines = [x.strip() for x in str(e).splitlines() if x.strip()]
+        text = lines[0] if len(lines) <= 1 else f"{lines[0][:80]} ... {lines[-1]}"
+        return f"{type(e).__name__}: {text[:200]}"
+
+    root, seen = exc, {id(exc)}
+    while (root.__cause__ or root.__context__) is not None and id(root.__cause__ or root.__context__) not in seen:
+        root = root.__cause__ or root.__context__
+        seen.add(id(root))
+    return line(exc) if root is exc else f"{line(exc)}; caused by {line(root)}"
 
 
 @contextlib.contextmanager
@@ -392,7 +411,7 @@ def _offline_and_quiet():
 
     saved = hf_constants.HF_HUB_OFFLINE
     loggers = [logging.getLogger(n) for n in ("lerobot.datasets.utils", "lerobot.datasets.dataset_metadata",
-                                              "lerobot.datasets.lerobot_dataset")]
+                                              "lerobot.datasets.lerobot_dataset", "datasets")]
     levels = [lg.level for lg in loggers]
     hf_constants.HF_HUB_OFFLINE = True
     for lg in loggers:
@@ -558,6 +577,8 @@ def _scan(ctx: _Context, max_pairs: int, pairs_per_episode: int) -> None:
             leaf = _leaf_type(table.schema.field(name).type)
             if pa.types.is_floating(leaf):
                 v["float_columns"].add(name)
+                if name == schema.FLOW:
+                    continue  # checked below, read once
                 values = _column(table, name)
                 bad = int(np.count_nonzero(~np.isfinite(values)))
                 if bad:
@@ -585,7 +606,8 @@ def _scan(ctx: _Context, max_pairs: int, pairs_per_episode: int) -> None:
             with np.errstate(invalid="ignore"):
                 err = np.abs(ts - fi / ctx.fps)
             if err.size:
-                v["max_ts_error"] = max(v["max_ts_error"], float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf)
+                worst = float(np.nanmax(err)) if np.any(np.isfinite(err)) else math.inf
+                v["max_ts_error"] = max(v["max_ts_error"], worst)
         if schema.ACTION in table.column_names and n:
             a = np.abs(_column(table, schema.ACTION))
             v["max_action"] = max(v["max_action"], float(np.nanmax(a)) if a.size else 0.0)
@@ -598,6 +620,10 @@ def _scan(ctx: _Context, max_pairs: int, pairs_per_episode: int) -> None:
         if flow.size != n * size * size * 2 or mask.size != n * size * size:
             f["have_flow"] = False
             continue
+        bad = int(np.count_nonzero(~np.isfinite(flow)))
+        if bad:
+            v["nonfinite"][schema.FLOW] = v["nonfinite"].get(schema.FLOW, 0) + bad
+            flow = np.where(np.isfinite(flow), flow, 0.0).astype(np.float32)
         flow = flow.reshape(n, size, size, 2)
         mask = mask.reshape(n, size, size)
         if np.any((mask != 0) & (mask != 1)):
@@ -612,11 +638,11 @@ def _scan(ctx: _Context, max_pairs: int, pairs_per_episode: int) -> None:
 
 
 def moving_pixels(flow: np.ndarray, valid: np.ndarray, min_flow: float = FLOW_MIN_PX) -> np.ndarray:
-    """(H, W) bool: valid, |flow| > min_flow, and the nearest-neighbour target is another pixel."""
+    """(H, W) bool: valid, |flow| >= min_flow, and the nearest-neighbour target is another pixel."""
     du, dv = flow[..., 0], flow[..., 1]
     with np.errstate(invalid="ignore"):
         moves = (np.floor(0.5 + du) != 0) | (np.floor(0.5 + dv) != 0)
-        return valid & (np.hypot(du, dv) > min_flow) & moves
+        return valid & (np.hypot(du, dv) >= min_flow) & moves
 
 
 def _project(points: np.ndarray, K: np.ndarray, world_to_cam: np.ndarray) -> np.ndarray:
@@ -694,25 +720,26 @@ def flow_photometric_ratio(rgb0: np.ndarray, rgb1: np.ndarray, flow: np.ndarray,
     return float(ratio), count, float(with_flow), float(zero)
 
 
-def decode_rgb(root: Path, info: dict, row: dict) -> np.ndarray:
-    """(T, H, W, 3) uint8: every frame of an episode's RGB video span, decoded with PyAV."""
+def decode_rgb(root: Path, info: dict, row: dict, frames: int | None = None) -> np.ndarray:
+    """(T, H, W, 3) uint8: the frames of an episode's RGB video span (the first `frames` only), via PyAV."""
     import av
 
     rel = info["video_path"].format(video_key=schema.RGB, chunk_index=row[f"videos/{schema.RGB}/chunk_index"],
                                     file_index=row[f"videos/{schema.RGB}/file_index"])
     start = float(row.get(f"videos/{schema.RGB}/from_timestamp") or 0.0)
     fps = float(info.get("fps") or schema.FPS)
-    frames = []
+    wanted = int(row["length"]) if frames is None else min(int(frames), int(row["length"]))
+    out = []
     with av.open(str(Path(root) / rel)) as container:
         stream = container.streams.video[0]
         for frame in container.decode(stream):
-            ts = float(frame.pts * stream.time_base) if frame.pts is not None else len(frames) / fps
+            ts = float(frame.pts * stream.time_base) if frame.pts is not None else len(out) / fps
             if ts < start - 0.5 / fps:
                 continue
-            frames.append(frame.to_ndarray(format="rgb24"))
-            if len(frames) >= int(row["length"]):
+            out.append(frame.to_ndarray(format="rgb24"))
+            if len(out) >= wanted:
                 break
-    return np.stack(frames) if frames else np.zeros((0, 0, 0, 3), np.uint8)
+    return np.stack(out) if out else np.zeros((0, 0, 0, 3), np.uint8)
 
 
 def _photometric(ctx: _Context, max_pairs: int) -> None:
@@ -724,7 +751,7 @@ def _photometric(ctx: _Context, max_pairs: int) -> None:
     for _, cands in by_episode.items():
         ep = cands[0][0]
         try:
-            rgb = decode_rgb(ctx.root, ctx.info, ep.row)
+            rgb = decode_rgb(ctx.root, ctx.info, ep.row, frames=max(c[1] for c in cands) + 2)
         except Exception as exc:
             decode_errors.append(f"episode {ep.index}: {type(exc).__name__}: {exc}")
             continue
@@ -757,7 +784,8 @@ def _values(ctx: _Context) -> Check:
         problems.append("NaN/inf in " + ", ".join(f"{k} ({n})" for k, n in sorted(v["nonfinite"].items())))
     if v["max_action"] > bound * (1 + 1e-5):
         problems.append(f"max |action| {v['max_action']:.4g} m exceeds the cell's bound {bound} m")
-    ft_shape = tuple((info["features"].get(schema.FORCE_TORQUE) or {}).get("shape") or ())
+    ft_spec = info["features"].get(schema.FORCE_TORQUE)
+    ft_shape = tuple(ft_spec.get("shape") or ()) if isinstance(ft_spec, dict) else (32, 6)  # absent: see schema
     if ft_shape != (32, 6):
         problems.append(f"{schema.FORCE_TORQUE} has shape {ft_shape} in info.json, expected (32, 6)")
     if v["ft_bad"]:
@@ -818,8 +846,9 @@ def _flow(ctx: _Context) -> Check:
     else:
         numbers["photometric_median_ratio"] = float(np.median(ratios)) if len(results) else None
         parts["photometric"] = "warn"
-        texts.append(f"photometric: not judged, {len(results)} of the sampled pairs have >= {FLOW_MIN_MOVING} "
-                     f"pixels moving by a whole pixel (need {FLOW_MIN_PAIRS}; images too small for 1-px motion?)")
+        texts.append(f"photometric: not judged, only {len(results)} sampled pair(s) with >= {FLOW_MIN_MOVING} pixels "
+                     f"moving >= {FLOW_MIN_PX:g} px (need {FLOW_MIN_PAIRS}; at {ctx.image_size} px the motion is "
+                     f"mostly sub-pixel)")
     if f.get("decode_errors"):
         parts["decode"] = "fail"
         texts.append(f"RGB decoding: {f['decode_errors'][0]}")
@@ -902,7 +931,8 @@ def _pairs(ctx: _Context) -> Check:
     unexplained = ~has & (room >= lo)
     share = float(has.mean()) if n else 0.0
     numbers = {"frames": int(n), "with_partner": int(has.sum()), "share": share, "min_shift": lo, "max_shift": hi,
-               "params_recorded": recorded, "outside_episode": int(outside.sum()), "index_mismatch": int(mismatch.sum()),
+               "params_recorded": recorded, "outside_episode": int(outside.sum()),
+               "index_mismatch": int(mismatch.sum()),
                "shift_out_of_range": int(bad_shift.sum()), "missing_without_reason": int(unexplained.sum()),
                "aligned": int(has.sum()), "misaligned": int(has.sum())}
     status = "ok"
@@ -913,17 +943,22 @@ def _pairs(ctx: _Context) -> Check:
         else:
             status = "warn"
     shifts = np.abs(shift[has])
-    detail = (f"{int(has.sum())}/{n} frames ({share:.0%}) have a misaligned partner (expected >= "
-              f"{PAIRS_MIN_SHARE:.0%}); {'all ' if not (outside.any() or mismatch.any()) else ''}in their own "
-              f"episode at index + shift; |shift| {int(shifts.min()) if shifts.size else '-'}.."
-              f"{int(shifts.max()) if shifts.size else '-'} (recorded {lo}..{hi}"
-              f"{'' if recorded else ', defaults: not in info.json'}); aligned/misaligned {int(has.sum())}/"
-              f"{int(has.sum())} = 50/50")
+    span = f"{int(shifts.min())}..{int(shifts.max())}" if shifts.size else "-"
+    recorded_text = f"recorded {lo}..{hi}" + ("" if recorded else ", defaults: not in info.json")
+    head = f"{int(has.sum())}/{n} frames ({share:.0%}) have a misaligned partner (expected >= {PAIRS_MIN_SHARE:.0%})"
+    note = _unreadable_note(ctx)
+    if problems:
+        example = ""
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            example = (f" (e.g. frame {int(index[i])} -> {int(partner[i])}, its episode spans "
+                       f"{int(starts[pos[i]])}..{int(ends[pos[i]]) - 1})")
+        detail = "; ".join(problems) + example + f"; {head}; |shift| {span} ({recorded_text})"
+        return Check("pairs", "fail", detail + note, numbers)
+    detail = (f"{head}; all in their own episode at index + shift; |shift| {span} ({recorded_text}); "
+              f"aligned/misaligned samples {int(has.sum())}/{int(has.sum())} = 50/50")
     if status == "warn":
         detail += "; the frames without one are in episodes too short to have one"
     if not recorded:
         status = _worst([status, "warn"])
-    note = _unreadable_note(ctx)
-    if problems:
-        return Check("pairs", "fail", "; ".join(problems) + " | " + detail + note, numbers)
     return Check("pairs", _worst([status] + (["warn"] if note else [])), detail + note, numbers)

@@ -271,7 +271,8 @@ class PegInsertionEnv(gym.Env):
         "completed") and the same as one-hot booleans; `contact` (ground truth:
         the tool touched the box during this step); `peg_pos_in_hole` (m) and
         `peg_quat_in_hole` (w, x, y, z), the tip in the hole frame; `hole_pos`
-        (m, world); `step`; `episode_return`; `sim_fault` ("" or the fault that
+        (m, world); `goal_pos` (m, world: where the impedance controller pulls the tip);
+        `step`; `episode_return`; `sim_fault` ("" or the fault that
         ended the episode: "nan_state", "mujoco_warning:...", "exploded_velocity").
         """
         if self._last_obs is None:
@@ -445,6 +446,7 @@ class PegInsertionEnv(gym.Env):
             peg_pos_in_hole=pos.copy(),
             peg_quat_in_hole=quat,
             hole_pos=self.hole_position(),
+            goal_pos=self._goal.copy(),
             step=self._step,
             episode_return=self._return,
             sim_fault=self._fault,

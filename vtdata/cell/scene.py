@@ -13,9 +13,11 @@ one fixed RGB-D camera and a light. Frames, all in metres:
 - hole frame (site "hole_top"): the centre of the hole's mouth, world axes. The
   hole bottom is hole_depth below it.
 
-Contact parameters follow ../shared/reference/mujoco.md: with solref 0.004/1,
-solimp 0.95/0.99/0.001, an elliptic cone, impratio 10 and zero margin the wall
-penetration stays at hundredths of a millimetre, well inside a 0.2 mm gap.
+Contact parameters start from ../shared/reference/mujoco.md (solimp 0.95/0.99/0.001,
+an elliptic cone, impratio 10, zero margin) with a stiffer time constant, solref
+0.002/1 (twice the 1 ms timestep, MuJoCo's stable minimum): a peg shoved into a
+wall with 40-80 N sinks 0.015-0.05 mm, inside the 0.1 mm radial gap of a 0.2 mm
+clearance (0.004 gave 0.04-0.13 mm).
 """
 
 from __future__ import annotations
@@ -107,7 +109,7 @@ def build_scene_xml(spec: SceneSpec) -> str:
         conaffinity="1",
         condim="3",
         friction=f"{spec.friction:.6g} 0.005 0.0001",
-        solref="0.004 1",
+        solref="0.002 1",
         solimp="0.95 0.99 0.001",
         margin="0",
     )
