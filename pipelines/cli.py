@@ -278,7 +278,9 @@ def cmd_bench_collect(args) -> dict:
                            workers=workers)
     for run in result["runs"]:
         print(f"{run['workers']} worker{'s' if run['workers'] > 1 else ' '}: {run['frames_per_s']:7.1f} labelled "
-              f"frames/s end to end ({run['frames']} frames in {run['seconds']:.1f} s, finalized dataset)")
+              f"frames/s end to end ({run['frames']} frames in {run['seconds']:.1f} s, finalized dataset; per "
+              f"frame in a worker: simulate {run['simulate_ms_per_frame']:.1f} ms, write "
+              f"{run['write_ms_per_frame']:.1f} ms)")
     print("speed-up over 1 worker: " + ", ".join(f"{k} workers {v:.2f}x" for k, v in result["speedup"].items()
                                                  if k != "1"))
     result["command"] = "bench collect"
@@ -436,10 +438,13 @@ def build_parser() -> argparse.ArgumentParser:
                                           "labelled frames/s end to end (start-up, simulation, labels, encoding, "
                                           "merge) for each, and the speed-up.")
     bc.add_argument("--workers", type=positive_int, default=2, help="worker count to compare with 1 (default: 2)")
-    bc.add_argument("--episodes", type=positive_int, default=12, help="episodes per run (default: 12)")
-    bc.add_argument("--max-steps", type=positive_int, default=200, help="frames per episode (default: 200)")
+    bc.add_argument("--episodes", type=positive_int, default=20, help="episodes per run (default: 20)")
+    bc.add_argument("--max-steps", type=positive_int, default=250, help="frames per episode (default: 250)")
     bc.add_argument("--image-size", type=positive_int, default=128)
     bc.set_defaults(func=cmd_bench_collect)
+    from pipelines import load_cli
+
+    load_cli.add_bench_load(bench_sub, common)
 
     rd = sub.add_parser("render", parents=[common], help="save what the camera sees as a PNG",
                         description="Reset the cell, optionally run the heuristic for a few steps, and save "

@@ -17,7 +17,7 @@ from vtdata.collect import CollectConfig, collect
 from vtdata.labels import AlignmentParams
 
 
-def bench_collect(episodes: int = 12, max_steps: int = 200, image_size: int = 128,
+def bench_collect(episodes: int = 20, max_steps: int = 250, image_size: int = 128,
                   workers: tuple[int, ...] = (1, 2), policy: str = "random", seed: int = 0) -> dict:
     """Collect the same dataset with each worker count; frames/s for each and the speed-up.
 
@@ -31,11 +31,18 @@ def bench_collect(episodes: int = 12, max_steps: int = 200, image_size: int = 12
     with tempfile.TemporaryDirectory(prefix="vt-bench-collect-") as tmp:
         for k in workers:
             out = Path(tmp) / f"workers{k}"
+            episodes_done: list[dict] = []
             started = time.perf_counter()
-            result = collect(config, out, workers=k, publish_every=10.0)
+            result = collect(config, out, workers=k, publish_every=10.0, progress=episodes_done.append)
             elapsed = time.perf_counter() - started
-            runs[k] = {"workers": k, "frames": result["frames"], "seconds": round(elapsed, 2),
-                       "frames_per_s": round(result["frames"] / elapsed, 1)}
+            frames = result["frames"]
+            runs[k] = {"workers": k, "frames": frames, "seconds": round(elapsed, 2),
+                       "frames_per_s": round(frames / elapsed, 1),
+                       # where a worker's time goes, per frame (ms): simulation with labels, shard writing
+                       "simulate_ms_per_frame": round(1000 * sum(e["simulate_seconds"] for e in episodes_done)
+                                                      / frames, 2),
+                       "write_ms_per_frame": round(1000 * sum(e["write_seconds"] for e in episodes_done)
+                                                   / frames, 2)}
             shutil.rmtree(out)
     base = runs[min(runs)]["frames_per_s"]
     return {

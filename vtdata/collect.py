@@ -211,7 +211,9 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
         frame = {key: frames[key][t] for key in written}
         frame["task"] = task
         dataset.add_frame(frame)
-    dataset.save_episode()
+    # Our workers are the parallelism: lerobot's parallel encoding would fork two more
+    # processes per episode.
+    dataset.save_episode(parallel_encoding=False)
     dataset.finalize()
     # The dense labels go beside the shard; the merge adds them as columns.
     np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_LABELS})
@@ -237,13 +239,15 @@ def collect_episode(config: CollectConfig, work: str, index: int) -> dict:
     tmp = final.parent / f".{final.name}.tmp-{os.getpid()}-{uuid.uuid4().hex[:6]}"
     started = time.perf_counter()
     frames, summary = simulate_episode(config, index)
+    simulated = time.perf_counter()
     try:
         write_shard(frames, summary, config, tmp)
         os.rename(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    summary["seconds"] = time.perf_counter() - started
+    done = time.perf_counter()
+    summary.update(seconds=done - started, simulate_seconds=simulated - started, write_seconds=done - simulated)
     return summary
 
 

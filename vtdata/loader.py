@@ -15,26 +15,28 @@ nearest-timestamp rule (`from_timestamp + timestamp`, tolerance 1e-4 s) and
 scaled as `uint8 -> float32 / 255`; depth is decoded as gray12le with PyAV and
 dequantized with lerobot's own `dequantize_depth` and the `DepthEncoderConfig`
 recorded in the feature's info (metres, i.e. `depth_output_unit="m"`). The RGB
-decoder is torchcodec when it is installed (2x faster than PyAV here, same
+decoder is torchcodec when it is usable (faster than PyAV here, the same
 pixels), else PyAV; depth always uses PyAV (torchcodec has no 12-bit gray
 output, and lerobot falls back to PyAV for depth too).
 
 Access patterns: sequential order and any order that stays within a few
 episodes at a time are cheap (each episode is decoded once per pass). A fully
 random order over more episodes than the cache holds decodes an episode for
-almost every sample; use `EpisodeBlockSampler`, which shuffles episodes and
-then frames within blocks of `block_episodes` episodes. With a DataLoader of K
-workers every worker sees every block, so each episode is decoded up to K times
-per epoch and each worker's cache should hold `block_episodes` episodes. Use
-`multiprocessing_context="spawn"` (as lerobot-train does): forking a process
-that has already decoded video can hang.
+almost every sample. Shuffle with `EpisodeBlockSampler` (num_workers=0: random
+episode order, then random frame order within blocks of `block_episodes`
+episodes) or, with DataLoader workers, with `EpisodeBatchSampler`: a DataLoader
+hands batch i to worker i % K, so a plain sampler makes every worker decode
+every episode; EpisodeBatchSampler deals the episodes into K streams, one per
+worker, so each episode is decoded once per epoch. Each process's cache should
+hold `block_episodes` episodes. Use `multiprocessing_context="spawn"` (as
+lerobot-train does): forking a process that has already decoded video can hang.
 """
 
 from __future__ import annotations
 
 import time
-import warnings
 from collections import OrderedDict
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator, Sequence
@@ -50,9 +52,10 @@ TOLERANCE_S = 1e-4  # lerobot's default tolerance between a query timestamp and 
 DEFAULT_CACHE_MB = 512.0  # per process; a 128 px, 250-frame episode takes about 66 MB decoded
 VIDEO_BACKENDS = ("auto", "torchcodec", "pyav")
 
-# The parquet columns an episode load reads (the truth.* and info.* columns are not needed).
-_COLUMNS = ("index", "timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.FLOW,
-            schema.FLOW_MASK, schema.CONTACT_NEXT, schema.PARTNER)
+# The parquet columns an episode load reads (the truth.* and info.* columns are not needed): the small ones
+# first (their timestamps say which video frames to decode), then the dense labels while the videos decode.
+_SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
+_DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
                "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
 
@@ -89,9 +92,19 @@ class _Episode:
                  "ee_next", "rgb", "depth", "nbytes")
 
     def nbytes_total(self) -> int:
-        tensors = [getattr(self, k) for k in ("index", "state", "ft", "action", "flow", "flow_mask", "contact",
-                                               "ee_next", "rgb", "depth")]
-        return self.partner.nbytes + sum(t.numel() * t.element_size() for t in tensors)
+        return sum(getattr(self, k).nbytes for k in ("index", "state", "ft", "action", "flow", "flow_mask",
+                                                      "contact", "partner", "ee_next", "rgb", "depth"))
+
+
+# uint8 -> float32 in [0, 1], computed by torch exactly as lerobot's reader computes it (x.float() / 255).
+# Samples convert with this table in numpy: a per-sample torch op would start torch's intra-op threads,
+# which costs milliseconds a sample on a busy machine (DataLoader workers run one thread anyway).
+_U8_TO_UNIT = (torch.arange(256, dtype=torch.uint8).to(torch.float32) / 255).numpy()
+
+
+def _t(array: np.ndarray) -> torch.Tensor:
+    """A fresh tensor (own memory, writable) holding a copy of `array`."""
+    return torch.from_numpy(np.array(array, copy=True, order="C"))
 
 
 def _match_frames(decoded_ts: np.ndarray, query_ts: np.ndarray, path: Path) -> np.ndarray:
@@ -136,7 +149,7 @@ def _decode_pyav(path: Path, first: float, last: float, fmt: str) -> tuple[list[
     return frames, np.asarray(stamps, dtype=np.float64)
 
 
-def _decode_rgb(path: Path, query_ts: np.ndarray, video_range: tuple[float, float], backend: str) -> torch.Tensor:
+def _decode_rgb(path: Path, query_ts: np.ndarray, video_range: tuple[float, float], backend: str) -> np.ndarray:
     """(n, 3, H, W) uint8 frames nearest to `query_ts`."""
     first, last = float(query_ts.min()), float(query_ts.max())
     if backend == "torchcodec":
@@ -148,20 +161,28 @@ def _decode_rgb(path: Path, query_ts: np.ndarray, video_range: tuple[float, floa
         stop = min(max(video_range[1], last + 1e-3), end) if end is not None else max(video_range[1], last + 1e-3)
         batch = decoder.get_frames_played_in_range(start, stop)
         frames, stamps = batch.data, batch.pts_seconds.numpy().astype(np.float64)
-        return frames[torch.from_numpy(_match_frames(stamps, query_ts, path))].contiguous()
+        pick = _match_frames(stamps, query_ts, path)
+        frames = frames.numpy()
+        return frames if np.array_equal(pick, np.arange(len(frames))) else frames[pick]
     arrays, stamps = _decode_pyav(path, first, last, "rgb24")
     pick = _match_frames(stamps, query_ts, path)
-    return torch.from_numpy(np.stack([arrays[i] for i in pick])).permute(0, 3, 1, 2).contiguous()
+    return np.ascontiguousarray(np.stack([arrays[i] for i in pick]).transpose(0, 3, 1, 2))
 
 
-def _decode_depth(path: Path, query_ts: np.ndarray, depth_params: dict) -> torch.Tensor:
+def _decode_depth(path: Path, query_ts: np.ndarray, depth_params: dict) -> np.ndarray:
     """(n, 1, H, W) float32 metres, decoded and dequantized exactly as lerobot's reader does."""
     from lerobot.datasets.depth_utils import dequantize_depth
 
     arrays, stamps = _decode_pyav(path, float(query_ts.min()), float(query_ts.max()), "gray12le")
     pick = _match_frames(stamps, query_ts, path)
     codes = torch.from_numpy(np.stack([arrays[i] for i in pick])).unsqueeze(1)  # (n, 1, H, W) uint16
-    return dequantize_depth(codes, output_unit="m", **depth_params).contiguous()
+    return dequantize_depth(codes, output_unit="m", **depth_params).contiguous().numpy()
+
+
+def _timed(fn, *args):
+    started = time.perf_counter()
+    result = fn(*args)
+    return result, time.perf_counter() - started
 
 
 def _default_backend() -> str:
@@ -187,6 +208,8 @@ class TrainingSamples(Dataset):
     bound on the decoded episodes each process keeps (at least one is always
     kept). `video_backend`: "auto" (torchcodec if usable, else PyAV),
     "torchcodec" or "pyav", for RGB; depth always decodes with PyAV.
+    `decode_threads`: decode the videos in two threads while the dense labels'
+    parquet columns are read (threads live only during an episode load).
 
     A sample is a dict of tensors: rgb (3, H, W) float32 in [0, 1]; depth
     (1, H, W) float32 m; ft (32, 6); proprio (13,) = observation.state; action
@@ -199,7 +222,7 @@ class TrainingSamples(Dataset):
     """
 
     def __init__(self, root: str | Path, episodes: Sequence[int] | None = None, *, image_size: int | None = None,
-                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto"):
+                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto", decode_threads: bool = True):
         self.root = Path(root)
         info = read_info(self.root)
         features = info.get("features") or {}
@@ -232,6 +255,7 @@ class TrainingSamples(Dataset):
         self.image_size = (height, width)
         self.fps = int(info["fps"])
         self.cache_bytes = int(cache_mb * 2**20)
+        self.decode_threads = bool(decode_threads)
         self.video_backend = _default_backend() if video_backend == "auto" else video_backend
         self._depth_params = _depth_params(depth_info)
 
@@ -275,15 +299,16 @@ class TrainingSamples(Dataset):
         lengths = np.array([refs[e].length for e in chosen], dtype=np.int64)
         self.episode_starts = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)  # sample positions
         # Every episode's dataset index range, to find a partner frame's episode.
-        self._all_ids = np.array(all_ids, dtype=np.int64)
-        self._all_starts = np.array([refs[e].start for e in all_ids], dtype=np.int64)
+        by_start = sorted(all_ids, key=lambda e: refs[e].start)
+        self._all_ids = np.array(by_start, dtype=np.int64)
+        self._all_starts = np.array([refs[e].start for e in by_start], dtype=np.int64)
         self._reset_caches()
 
     # --- per-process state --------------------------------------------------------
     def _reset_caches(self) -> None:
         self._cache: OrderedDict[int, _Episode] = OrderedDict()
         self._cached_bytes = 0
-        self._light: OrderedDict[int, tuple[torch.Tensor, torch.Tensor]] = OrderedDict()  # partner episodes' state, F/T
+        self._light: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()  # partner episodes' state, F/T
         self.stats = {"episode_loads": 0, "load_seconds": 0.0, "parquet_seconds": 0.0, "rgb_seconds": 0.0,
                       "depth_seconds": 0.0}
 
@@ -319,20 +344,20 @@ class TrainingSamples(Dataset):
         else:
             ft_p, state_p = ep.ft[t], ep.state[t]
         return {
-            "rgb": ep.rgb[t].to(torch.float32) / 255,
-            "depth": ep.depth[t].clone(),
-            "ft": ep.ft[t].clone(),
-            "proprio": ep.state[t].clone(),
-            "action": ep.action[t].clone(),
-            "flow": ep.flow[t].permute(2, 0, 1).contiguous(),
-            "flow_mask": ep.flow_mask[t].permute(2, 0, 1).to(torch.float32),
-            "contact_next": ep.contact[t].clone(),
-            "ee_next": ep.ee_next[t].clone(),
-            "ft_partner": ft_p.clone(),
-            "proprio_partner": state_p.clone(),
+            "rgb": torch.from_numpy(_U8_TO_UNIT[ep.rgb[t]]),
+            "depth": _t(ep.depth[t]),
+            "ft": _t(ep.ft[t]),
+            "proprio": _t(ep.state[t]),
+            "action": _t(ep.action[t]),
+            "flow": _t(ep.flow[t].transpose(2, 0, 1)),
+            "flow_mask": torch.from_numpy(ep.flow_mask[t].transpose(2, 0, 1).astype(np.float32, order="C")),
+            "contact_next": torch.tensor(float(ep.contact[t]), dtype=torch.float32),
+            "ee_next": _t(ep.ee_next[t]),
+            "ft_partner": _t(ft_p),
+            "proprio_partner": _t(state_p),
             "has_partner": torch.tensor(float(partner >= 0), dtype=torch.float32),
             "episode_index": torch.tensor(e, dtype=torch.int64),
-            "index": ep.index[t].clone(),
+            "index": torch.tensor(int(ep.index[t]), dtype=torch.int64),
         }
 
     # --- episodes ------------------------------------------------------------------
@@ -374,29 +399,36 @@ class TrainingSamples(Dataset):
         started = time.perf_counter()
         h, w = self.image_size
         n = ref.length
-        rows = self._read_rows(ref, _COLUMNS)
-        parsed = time.perf_counter()
-        ep = _Episode()
-        ep.ref = ref
-        with warnings.catch_warnings():  # arrow's buffers are read-only; the cache never writes to them
-            warnings.simplefilter("ignore", UserWarning)
-            tensors = {c: torch.from_numpy(a) for c, a in rows.items()}
-        ep.index = tensors["index"]
-        ep.state = tensors[schema.STATE].reshape(n, -1).to(torch.float32)
-        ep.ft = tensors[schema.FORCE_TORQUE].reshape(n, -1, 6).to(torch.float32)
-        ep.action = tensors[schema.ACTION].reshape(n, -1).to(torch.float32)
-        ep.flow = tensors[schema.FLOW].reshape(n, h, w, 2).to(torch.float32)
-        ep.flow_mask = tensors[schema.FLOW_MASK].reshape(n, h, w, 1)
-        ep.contact = tensors[schema.CONTACT_NEXT].reshape(n).to(torch.float32)
-        ep.partner = rows[schema.PARTNER].reshape(n).astype(np.int64, copy=False)
-        ee = ep.state[:, :3]
-        ep.ee_next = torch.cat([ee[1:], ee[-1:]]) if n else ee.clone()
+        rows = self._read_rows(ref, _SMALL_COLUMNS)
         ts = rows["timestamp"].reshape(n).astype(np.float64)
         (rgb_path, depth_path), (rgb_range, depth_range) = ref.video_paths, ref.video_ranges
-        ep.rgb = _decode_rgb(rgb_path, rgb_range[0] + ts, rgb_range, self.video_backend)
-        decoded_rgb = time.perf_counter()
-        ep.depth = _decode_depth(depth_path, depth_range[0] + ts, self._depth_params)
-        done = time.perf_counter()
+        rgb_job = (_decode_rgb, rgb_path, rgb_range[0] + ts, rgb_range, self.video_backend)
+        depth_job = (_decode_depth, depth_path, depth_range[0] + ts, self._depth_params)
+        dense_job = (self._read_rows, ref, _DENSE_COLUMNS)
+        if self.decode_threads:
+            # Arrow and the video decoders release the GIL: the flow field's parquet decoding (one column,
+            # one core) overlaps the two videos'. The threads end with the load (nothing to inherit on fork).
+            with ThreadPoolExecutor(max_workers=2, thread_name_prefix="vt-load") as pool:
+                rgb_f, depth_f = pool.submit(_timed, *rgb_job), pool.submit(_timed, *depth_job)
+                (dense, dense_s), (rgb, rgb_s), (depth, depth_s) = _timed(*dense_job), rgb_f.result(), \
+                    depth_f.result()
+        else:
+            (dense, dense_s), (rgb, rgb_s), (depth, depth_s) = _timed(*dense_job), _timed(*rgb_job), \
+                _timed(*depth_job)
+        rows.update(dense)
+        ep = _Episode()
+        ep.ref = ref
+        ep.index = rows["index"]
+        ep.state = rows[schema.STATE].reshape(n, -1).astype(np.float32, copy=False)
+        ep.ft = rows[schema.FORCE_TORQUE].reshape(n, -1, 6).astype(np.float32, copy=False)
+        ep.action = rows[schema.ACTION].reshape(n, -1).astype(np.float32, copy=False)
+        ep.flow = rows[schema.FLOW].reshape(n, h, w, 2).astype(np.float32, copy=False)
+        ep.flow_mask = rows[schema.FLOW_MASK].reshape(n, h, w, 1)
+        ep.contact = rows[schema.CONTACT_NEXT].reshape(n).astype(np.float32)
+        ep.partner = rows[schema.PARTNER].reshape(n).astype(np.int64, copy=False)
+        ee = ep.state[:, :3]
+        ep.ee_next = np.concatenate([ee[1:], ee[-1:]]) if n else ee.copy()
+        ep.rgb, ep.depth = rgb, depth
         for path, frames, channels in ((rgb_path, ep.rgb, 3), (depth_path, ep.depth, 1)):
             if tuple(frames.shape) != (n, channels, h, w):
                 raise DatasetError(f"{path}: decoded frames are {tuple(frames.shape[1:])}, the dataset's features "
@@ -404,13 +436,13 @@ class TrainingSamples(Dataset):
         ep.nbytes = ep.nbytes_total()
         s = self.stats
         s["episode_loads"] += 1
-        s["load_seconds"] += done - started
-        s["parquet_seconds"] += parsed - started
-        s["rgb_seconds"] += decoded_rgb - parsed
-        s["depth_seconds"] += done - decoded_rgb
+        s["load_seconds"] += time.perf_counter() - started
+        s["parquet_seconds"] += dense_s
+        s["rgb_seconds"] += rgb_s
+        s["depth_seconds"] += depth_s
         return ep
 
-    def _frame_numeric(self, ep: _Episode, index: int) -> tuple[torch.Tensor, torch.Tensor]:
+    def _frame_numeric(self, ep: _Episode, index: int) -> tuple[np.ndarray, np.ndarray]:
         """(F/T window, state) of the frame with dataset index `index`."""
         ref = ep.ref
         if ref.start <= index < ref.stop:
@@ -426,8 +458,8 @@ class TrainingSamples(Dataset):
         light = self._light.get(other.episode_index)
         if light is None:
             rows = self._read_rows(other, (schema.FORCE_TORQUE, schema.STATE))
-            light = (torch.tensor(rows[schema.FORCE_TORQUE].reshape(other.length, -1, 6), dtype=torch.float32),
-                     torch.tensor(rows[schema.STATE].reshape(other.length, -1), dtype=torch.float32))
+            light = (rows[schema.FORCE_TORQUE].reshape(other.length, -1, 6).astype(np.float32, copy=False),
+                     rows[schema.STATE].reshape(other.length, -1).astype(np.float32, copy=False))
             self._light[other.episode_index] = light
             while len(self._light) > 16:
                 self._light.popitem(last=False)
@@ -461,23 +493,40 @@ def _depth_params(depth_info: dict) -> dict:
             "shift": float(config.shift), "use_log": bool(config.use_log)}
 
 
+def _check_whole(name: str, value, low: int) -> int:
+    if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= low):
+        raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+    return int(value)
+
+
+def _block_frames(starts: np.ndarray, positions: np.ndarray, block_episodes: int, shuffle: bool,
+                  rng: np.random.Generator) -> np.ndarray:
+    """The frames of the episodes at `positions`, taken `block_episodes` at a time, shuffled within a block."""
+    parts = []
+    for b in range(0, len(positions), block_episodes):
+        block = np.concatenate([np.arange(starts[p], starts[p + 1]) for p in positions[b:b + block_episodes]])
+        if shuffle:
+            rng.shuffle(block)
+        parts.append(block)
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
 class EpisodeBlockSampler(Sampler[int]):
     """A shuffling sampler that keeps decoding cheap: episodes in random order, taken `block_episodes` at a
     time, and the frames of each block in random order.
 
-    Each episode is decoded once per epoch (per DataLoader worker) as long as the
-    cache holds `block_episodes` episodes. `set_epoch(k)` changes the order;
-    the order is a function of (seed, epoch) alone. shuffle=False gives the
-    sequential order.
+    Each episode is decoded once per epoch in the main process (num_workers=0)
+    as long as the cache holds `block_episodes` episodes. With DataLoader
+    workers, use EpisodeBatchSampler instead (with this sampler every worker
+    decodes every episode). `set_epoch(k)` changes the order; the order is a
+    function of (seed, epoch) alone. shuffle=False gives the sequential order.
     """
 
     def __init__(self, samples: TrainingSamples, block_episodes: int = 4, *, shuffle: bool = True, seed: int = 0):
-        if not (isinstance(block_episodes, int) and block_episodes >= 1):
-            raise ValueError(f"block_episodes must be a whole number >= 1, got {block_episodes!r}")
         self.starts = np.asarray(samples.episode_starts, dtype=np.int64)
-        self.block_episodes = block_episodes
-        self.shuffle = shuffle
-        self.seed = int(seed)
+        self.block_episodes = _check_whole("block_episodes", block_episodes, 1)
+        self.shuffle = bool(shuffle)
+        self.seed = _check_whole("seed", seed, 0)
         self.epoch = 0
 
     def set_epoch(self, epoch: int) -> None:
@@ -490,11 +539,73 @@ class EpisodeBlockSampler(Sampler[int]):
         count = len(self.starts) - 1
         rng = np.random.default_rng([self.seed, self.epoch])
         order = rng.permutation(count) if self.shuffle else np.arange(count)
-        for b in range(0, count, self.block_episodes):
-            block = np.concatenate([np.arange(self.starts[p], self.starts[p + 1]) for p in order[b:b + self.block_episodes]])
-            if self.shuffle:
-                rng.shuffle(block)
-            yield from block.tolist()
+        yield from _block_frames(self.starts, order, self.block_episodes, self.shuffle, rng).tolist()
+
+
+class EpisodeBatchSampler(Sampler[list[int]]):
+    """A batch sampler for `DataLoader(batch_sampler=...)` that decodes every episode once per epoch, also
+    with `num_workers` > 0.
+
+    A DataLoader hands batch i to worker i % num_workers (in order, round
+    robin). This sampler deals the (shuffled) episodes into `num_workers`
+    streams of about equal frame counts and makes batch i from stream
+    i % num_workers, so each worker only ever reads its own stream's episodes;
+    within a stream, frames are shuffled within blocks of `block_episodes`
+    episodes (each worker's cache should hold that many). When one stream runs
+    out before the others (at the end of an epoch) its turns go to the others,
+    so a few tail episodes may be decoded by two workers. Pass the DataLoader's
+    num_workers (0 or 1: one stream). drop_last drops each stream's last
+    incomplete batch. `set_epoch(k)` reshuffles; the order depends on
+    (seed, epoch, num_workers) alone.
+    """
+
+    def __init__(self, samples: TrainingSamples, batch_size: int, *, num_workers: int = 0, shuffle: bool = True,
+                 block_episodes: int = 4, seed: int = 0, drop_last: bool = False):
+        self.starts = np.asarray(samples.episode_starts, dtype=np.int64)
+        self.batch_size = _check_whole("batch_size", batch_size, 1)
+        self.streams = max(1, _check_whole("num_workers", num_workers, 0))
+        self.block_episodes = _check_whole("block_episodes", block_episodes, 1)
+        self.shuffle = bool(shuffle)
+        self.seed = _check_whole("seed", seed, 0)
+        self.drop_last = bool(drop_last)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _stream_batches(self) -> list[list[list[int]]]:
+        count = len(self.starts) - 1
+        rng = np.random.default_rng([self.seed, self.epoch, self.streams])
+        order = rng.permutation(count) if self.shuffle else np.arange(count)
+        sizes = np.diff(self.starts)
+        members: list[list[int]] = [[] for _ in range(self.streams)]
+        totals = [0] * self.streams
+        for p in order.tolist():  # deal each episode to the stream with the fewest frames so far
+            k = int(np.argmin(totals))
+            members[k].append(p)
+            totals[k] += int(sizes[p])
+        out = []
+        for positions in members:
+            frames = _block_frames(self.starts, np.asarray(positions, dtype=np.int64), self.block_episodes,
+                                   self.shuffle, rng).tolist()
+            batches = [frames[i:i + self.batch_size] for i in range(0, len(frames), self.batch_size)]
+            if self.drop_last and batches and len(batches[-1]) < self.batch_size:
+                batches.pop()
+            out.append(batches)
+        return out
+
+    def __iter__(self) -> Iterator[list[int]]:
+        streams = [list(reversed(b)) for b in self._stream_batches()]
+        turn = 0
+        while any(streams):
+            k = turn % self.streams
+            if not streams[k]:  # this stream is done: give its turn to the stream with most batches left
+                k = max(range(self.streams), key=lambda j: len(streams[j]))
+            yield streams[k].pop()
+            turn += 1
+
+    def __len__(self) -> int:
+        return sum(len(b) for b in self._stream_batches())
 
 
 def episode_split(root: str | Path, val_fraction: float, seed: int = 0) -> tuple[list[int], list[int]]:
