@@ -598,3 +598,17 @@ def guard_network(monkeypatch) -> list:
     monkeypatch.setattr(socket.socket, "connect_ex", connect_ex)
     monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)
     return blocked
+
+
+def isolate_hf_caches(mp, hf_home) -> None:
+    """Point huggingface_hub's and HF datasets' caches (read at import time) into `hf_home`."""
+    from huggingface_hub import constants
+
+    mp.setattr(constants, "HF_HUB_CACHE", str(hf_home / "hub"))
+    mp.setattr(constants, "AGENT_HARNESSES_PATH", str(hf_home / ".agent_harnesses.json"))
+    try:
+        import datasets.config
+
+        mp.setattr(datasets.config, "HF_DATASETS_CACHE", hf_home / "datasets")
+    except ImportError:
+        pass

@@ -16,8 +16,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from hub_server import HubServer, guard_network
-from test_store import EPISODES, FRAMES, VT_INFO, build_dataset, run_cli
+from hub_server import HubServer, guard_network, isolate_hf_caches
+from test_store import EPISODES, FRAMES, VT_INFO, build_dataset, other, run_cli, tiny  # noqa: F401 (fixtures)
 
 SHA = re.compile(r"[0-9a-f]{40}")
 
@@ -44,15 +44,8 @@ def hub(tmp_path_factory):
         mp.setattr(constants, "ENDPOINT", server.url)
         mp.setattr(constants, "HUGGINGFACE_CO_URL_TEMPLATE", server.url + "/{repo_id}/resolve/{revision}/{filename}")
         mp.setattr(constants, "HF_HUB_OFFLINE", False)
-        mp.setattr(constants, "HF_HUB_CACHE", str(hf_home / "hub"))
         mp.setattr(constants, "HF_TOKEN_PATH", str(hf_home / "token"))
-        mp.setattr(constants, "AGENT_HARNESSES_PATH", str(hf_home / ".agent_harnesses.json"))
-        try:
-            import datasets.config
-
-            mp.setattr(datasets.config, "HF_DATASETS_CACHE", hf_home / "datasets")
-        except ImportError:
-            pass
+        isolate_hf_caches(mp, hf_home)
         yield server
         assert blocked == [], f"something tried to reach the network: {blocked}"
         unexpected = [r for r in server.state.unhandled if r[1] != "/api/agent-harnesses"]
@@ -63,16 +56,6 @@ def hub(tmp_path_factory):
 def _isolated(hub, tmp_path, monkeypatch):
     monkeypatch.setenv("VT_HOME", str(tmp_path / "vt-home"))
     monkeypatch.setenv("HF_ENDPOINT", hub.url)
-
-
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory) -> Path:
-    return build_dataset(tmp_path_factory.mktemp("src") / "tiny", vt=VT_INFO)
-
-
-@pytest.fixture(scope="module")
-def other(tmp_path_factory) -> Path:
-    return build_dataset(tmp_path_factory.mktemp("src") / "other", seed=3, episodes=1)
 
 
 def _files(root: Path) -> dict[str, bytes]:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hub_server import guard_network
+from hub_server import guard_network, isolate_hf_caches
 
 FPS = 20
 FEATURES = {
@@ -71,14 +71,7 @@ def offline(tmp_path_factory):
         mp.setenv("HF_HOME", str(hf_home))
         mp.setenv("HF_HUB_OFFLINE", "1")
         mp.setattr(constants, "HF_HUB_OFFLINE", True)
-        mp.setattr(constants, "HF_HUB_CACHE", str(hf_home / "hub"))
-        mp.setattr(constants, "AGENT_HARNESSES_PATH", str(hf_home / ".agent_harnesses.json"))
-        try:
-            import datasets.config
-
-            mp.setattr(datasets.config, "HF_DATASETS_CACHE", hf_home / "datasets")
-        except ImportError:
-            pass
+        isolate_hf_caches(mp, hf_home)
         yield blocked
     assert blocked == [], f"something tried to reach the network: {blocked}"
 
