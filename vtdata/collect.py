@@ -364,6 +364,12 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
         os.rename(tmp, config_file)
 
     _quiet_encoders()
+    # Import what the merge needs now: a Ctrl-C that lands inside a first import would leave
+    # half-initialized modules, and the publish that follows it could not run.
+    import lerobot.datasets.compute_stats  # noqa: F401
+    import lerobot.datasets.feature_utils  # noqa: F401
+    import lerobot.datasets.io_utils  # noqa: F401
+
     meta = _vt_meta(config, _camera_meta(config))
     tasks = [schema.task_sentence(p) for p in dict.fromkeys(config.pegs)]
     done = finished_shards(work)
@@ -396,12 +402,18 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
                 finished(collect_episode(config, str(work), i))
         else:
             ctx = multiprocessing.get_context("spawn")
-            with _one_thread_per_worker(), ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            with _one_thread_per_worker():
+                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+            try:
                 pending = {pool.submit(collect_episode, config, str(work), i) for i in todo}
                 while pending:
                     complete, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in complete:
                         finished(fut.result())
+            finally:
+                # On Ctrl-C or an error: drop the episodes not started; the running ones finish
+                # their shard (or leave a temporary folder that --resume clears).
+                pool.shutdown(wait=True, cancel_futures=True)
     except BrokenProcessPool as exc:
         publish()
         raise RuntimeError(f"a collection worker died ({exc}); {len(finished_shards(work))} finished episodes "
