@@ -1,0 +1,210 @@
+"""Modality encoders of the vision-and-touch representation (Lee et al., ICRA 2019 / T-RO 2020).
+
+Every modality encoder maps its input to ``2 * z_dim`` values through its own final linear layer
+(no activation after it): the first half is the Gaussian mean, the second half the variance
+parameter of that modality's expert (``softplus(.) + 1e-8`` is applied in :mod:`vtmodels.fusion`).
+
+Differences from the authors' released code (deliberate, see /work/shared/reference/paper.md):
+
+* Output layers are linear. The released encoders end in LeakyReLU, which squashes negative
+  means / variance parameters by 10x.
+* The F/T encoder's strided causal convolutions really see the whole window. The released
+  ``CausalConv1D`` pads one sample on *both* sides and crops the right end; with stride 2 the
+  kept windows are ``[pad, x0], [x1, x2], ...`` at every layer, so after five layers the code depends
+  on sample 0 only (the *oldest* F/T reading of the 32) - checked numerically. Here the padding is on
+  the left only and just large enough that the last window ends on the newest sample; for the
+  32-sample window with kernel 2 / stride 2 no padding is needed, every sample is used once.
+* The conv encoders end with adaptive average pooling to the 2 x 2 map the linear layer expects
+  (what a 128 px input gives), so 32, 64, 128 and 224 px inputs all work with the same weights.
+  Channel widths are fixed (3-16-32-64-64-128-128); the linear layer maps 512 -> 2 * z_dim for any
+  z_dim (the released code tied conv6's width to z_dim).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+LEAKY_SLOPE = 0.1
+
+IMAGE_CHANNELS = (16, 32, 64, 64, 128, 128)
+IMAGE_KERNELS = (7, 5, 5, 3, 3, 3)
+DEPTH_CHANNELS = (32, 64, 64, 64, 128, 128)
+DEPTH_KERNELS = (3, 3, 4, 3, 3, 3)
+FT_CHANNELS = (16, 32, 64, 128)  # four hidden causal convs; the fifth (-> 2 z_dim) is the output layer
+FT_WINDOW = 32
+FT_AXES = 6
+PROPRIO_HIDDEN = (32, 64, 128)
+ACTION_HIDDEN = (32, 32)
+
+
+def _leaky() -> nn.LeakyReLU:
+    return nn.LeakyReLU(LEAKY_SLOPE)
+
+
+def init_weights(module: nn.Module) -> None:
+    """Kaiming-normal init of (transposed) convolutions with zero bias, as in the released code."""
+    for m in module.modules():
+        if isinstance(m, (nn.Conv1d, nn.Conv2d, nn.ConvTranspose2d)):
+            nn.init.kaiming_normal_(m.weight, a=LEAKY_SLOPE, nonlinearity="leaky_relu")
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+
+class ConvEncoder(nn.Module):
+    """Six stride-2 'same'-padded convolutions with LeakyReLU(0.1), adaptive pooling, linear output.
+
+    ``forward(x) -> (params, skips)``: ``params`` is (B, 2 * z_dim); ``skips`` are the conv2..conv6
+    feature maps (finest first), used by the optical-flow decoder.
+    """
+
+    def __init__(
+        self,
+        z_dim: int,
+        in_channels: int,
+        channels: tuple[int, ...],
+        kernels: tuple[int, ...],
+        pooled_size: tuple[int, int] = (2, 2),
+    ):
+        super().__init__()
+        if len(channels) != len(kernels):
+            raise ValueError("channels and kernels must have the same length")
+        self.z_dim = z_dim
+        self.channels = tuple(channels)
+        self.pooled_size = tuple(pooled_size)
+        layers = []
+        cin = in_channels
+        for cout, k in zip(channels, kernels):
+            layers.append(nn.Sequential(nn.Conv2d(cin, cout, k, stride=2, padding=(k - 1) // 2), _leaky()))
+            cin = cout
+        self.convs = nn.ModuleList(layers)
+        self.out = nn.Linear(cin * pooled_size[0] * pooled_size[1], 2 * z_dim)
+        init_weights(self)
+
+    @property
+    def skip_channels(self) -> tuple[int, ...]:
+        """Channels of the skip features conv2..conv6."""
+        return self.channels[1:]
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        feats = []
+        for conv in self.convs:
+            x = conv(x)
+            feats.append(x)
+        pooled = F.adaptive_avg_pool2d(x, self.pooled_size)
+        return self.out(pooled.flatten(1)), tuple(feats[1:])
+
+
+class ImageEncoder(ConvEncoder):
+    """RGB encoder (FlowNet-style): 3-16-32-64-64-128-128, kernels 7,5,5,3,3,3; Linear 512 -> 2 z_dim.
+
+    Input (B, 3, H, W) in [0, 1]; it is mapped to [-1, 1] inside (a fixed affine, not dataset stats).
+    456,160 parameters at z_dim = 128, as in the paper's table.
+    """
+
+    def __init__(self, z_dim: int = 128):
+        super().__init__(z_dim, 3, IMAGE_CHANNELS, IMAGE_KERNELS)
+
+    def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        return super().forward(image * 2.0 - 1.0)
+
+
+class DepthEncoder(ConvEncoder):
+    """Depth encoder: 1-32-64-64-64-128-128, kernels 3,3,4,3,3,3; Linear 512 -> 2 z_dim.
+
+    Input (B, 1, H, W) in metres, used as given. 474,112 parameters at z_dim = 128 (paper's table).
+    """
+
+    def __init__(self, z_dim: int = 128):
+        super().__init__(z_dim, 1, DEPTH_CHANNELS, DEPTH_KERNELS)
+
+
+class CausalConv1d(nn.Conv1d):
+    """Strided 1-D convolution that pads on the left only (output t never sees inputs after it).
+
+    The left padding is the smallest that makes the last window end exactly on the newest sample,
+    so no sample at the end of the window is dropped (see the module docstring for the released bug).
+    """
+
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int = 2, stride: int = 2):
+        super().__init__(in_channels, out_channels, kernel_size, stride=stride, padding=0)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        k, s, length = self.kernel_size[0], self.stride[0], x.shape[-1]
+        pad = max(k - length, 0)
+        pad += (-(length + pad - k)) % s
+        if pad:
+            x = F.pad(x, (pad, 0))
+        return super().forward(x)
+
+
+class ForceTorqueEncoder(nn.Module):
+    """F/T encoder: tanh of the (B, 32, 6) window, channels-first, 5 causal Conv1d (kernel 2, stride 2).
+
+    Channels 6-16-32-64-128 with LeakyReLU, then the fifth layer 128 x 2 -> 2 z_dim is the linear output
+    layer: on the length-2 map left by four stride-2 layers, a kernel-2 stride-2 conv *is* a linear layer
+    on the flattened (128 x 2) map, so it is written as ``nn.Linear(256, 2 z_dim)`` (same 65,792
+    parameters at z_dim = 128; total 87,728 as in the paper's table). An adaptive average pool to length
+    2 before it lets other window lengths work.
+    """
+
+    def __init__(self, z_dim: int = 128, axes: int = FT_AXES):
+        super().__init__()
+        self.z_dim = z_dim
+        layers = []
+        cin = axes
+        for cout in FT_CHANNELS:
+            layers += [CausalConv1d(cin, cout, 2, 2), _leaky()]
+            cin = cout
+        self.convs = nn.Sequential(*layers)
+        self.out = nn.Linear(cin * 2, 2 * z_dim)
+        init_weights(self)
+
+    def forward(self, ft: torch.Tensor) -> torch.Tensor:
+        if ft.dim() != 3:
+            raise ValueError(f"ft must be (B, T, 6), got shape {tuple(ft.shape)}")
+        x = torch.tanh(ft).transpose(1, 2)  # (B, 6, T)
+        x = self.convs(x)
+        if x.shape[-1] != 2:
+            x = F.adaptive_avg_pool1d(x, 2)
+        return self.out(x.flatten(1))
+
+
+class ProprioEncoder(nn.Module):
+    """Proprioception MLP 13-32-64-128 (LeakyReLU) -> Linear 128 -> 2 z_dim.
+
+    43,904 parameters at z_dim = 128 (paper: 43,744 with 8 inputs; the 160 extra are 5 inputs x 32).
+    """
+
+    def __init__(self, z_dim: int = 128, in_dim: int = 13):
+        super().__init__()
+        self.z_dim = z_dim
+        layers = []
+        cin = in_dim
+        for cout in PROPRIO_HIDDEN:
+            layers += [nn.Linear(cin, cout), _leaky()]
+            cin = cout
+        layers.append(nn.Linear(cin, 2 * z_dim))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, proprio: torch.Tensor) -> torch.Tensor:
+        return self.net(proprio)
+
+
+class ActionEncoder(nn.Module):
+    """Action MLP 3-32-32 with LeakyReLU (a hidden code, not an expert). 1,184 parameters
+    (paper: 1,216 with a 4-D action including yaw)."""
+
+    def __init__(self, action_dim: int = 3, hidden: tuple[int, ...] = ACTION_HIDDEN):
+        super().__init__()
+        layers = []
+        cin = action_dim
+        for cout in hidden:
+            layers += [nn.Linear(cin, cout), _leaky()]
+            cin = cout
+        self.net = nn.Sequential(*layers)
+        self.out_dim = cin
+
+    def forward(self, action: torch.Tensor) -> torch.Tensor:
+        return self.net(action)
