@@ -45,15 +45,12 @@ class DatasetError(ValueError):
 
 
 def read_info(root: Path) -> dict:
-    path = Path(root) / "meta" / "info.json"
+    """meta/info.json of a LeRobot v3.0 dataset; errors name the problem and the fix."""
+    from vtdata.store import read_info as read_info_json
+
     if not Path(root).is_dir():
         raise DatasetError(f"{root} is not a directory")
-    if not path.is_file():
-        raise DatasetError(f"{root} is not a LeRobot dataset: meta/info.json is missing")
-    try:
-        info = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise DatasetError(f"{path} is not valid JSON ({exc}); the dataset is damaged") from None
+    info = read_info_json(root)
     version = info.get("codebase_version")
     if version != CODEBASE_VERSION:
         raise DatasetError(f"{root} has LeRobot codebase_version {version!r}; vt reads {CODEBASE_VERSION!r} "
