@@ -37,9 +37,13 @@ def product_of_experts(mus: torch.Tensor, variances: torch.Tensor) -> tuple[torc
     return mu, var
 
 
-def sample_gaussian(mu: torch.Tensor, var: torch.Tensor) -> torch.Tensor:
-    """Reparameterized sample mu + sqrt(var) * eps."""
-    return mu + var.sqrt() * torch.randn_like(mu)
+def sample_gaussian(mu: torch.Tensor, var: torch.Tensor, noise: torch.Tensor | None = None) -> torch.Tensor:
+    """Reparameterized sample mu + sqrt(var) * eps; eps is ``noise`` if given (same shape as mu), else drawn."""
+    if noise is None:
+        noise = torch.randn_like(mu)
+    elif noise.shape != mu.shape:
+        raise ValueError(f"noise must have the shape of mu {tuple(mu.shape)}, got {tuple(noise.shape)}")
+    return mu + var.sqrt() * noise.to(mu)
 
 
 def kl_to_standard_normal(mu: torch.Tensor, var: torch.Tensor) -> torch.Tensor:
@@ -50,8 +54,10 @@ def kl_to_standard_normal(mu: torch.Tensor, var: torch.Tensor) -> torch.Tensor:
 class PoEFusion(nn.Module):
     """Product of Experts over the given modality experts plus a fixed N(0, I) prior expert.
 
-    ``forward(codes, sample=None)``: ``codes`` is a list of (B, 2 z_dim) expert outputs. Returns a dict
-    with ``z``, ``mu``, ``var`` (each (B, z_dim)). The prior is a buffer, not a parameter.
+    ``forward(codes, sample=None, noise=None)``: ``codes`` is a list of (B, 2 z_dim) expert outputs;
+    ``noise`` (B, z_dim) is the standard-normal draw of a sample (drawn here if None; the trainer passes
+    rows of one draw for the global batch so data-parallel ranks sample as one process would). Returns a
+    dict with ``z``, ``mu``, ``var`` (each (B, z_dim)). The prior is a buffer, not a parameter.
     """
 
     def __init__(self, z_dim: int):
@@ -60,7 +66,8 @@ class PoEFusion(nn.Module):
         self.register_buffer("prior_mu", torch.zeros(z_dim))
         self.register_buffer("prior_var", torch.ones(z_dim))
 
-    def forward(self, codes: list[torch.Tensor], sample: bool | None = None) -> dict[str, torch.Tensor]:
+    def forward(self, codes: list[torch.Tensor], sample: bool | None = None,
+                noise: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         if not codes:
             raise ValueError("PoEFusion needs at least one modality expert")
         batch = codes[0].shape[0]
@@ -72,7 +79,7 @@ class PoEFusion(nn.Module):
         )
         if sample is None:
             sample = self.training
-        z = sample_gaussian(mu, var) if sample else mu
+        z = sample_gaussian(mu, var, noise) if sample else mu
         return {"z": z, "mu": mu, "var": var}
 
 
@@ -96,7 +103,8 @@ class ConcatFusion(nn.Module):
             nn.Linear(hidden, z_dim),
         )
 
-    def forward(self, codes: list[torch.Tensor], sample: bool | None = None) -> dict[str, torch.Tensor]:
+    def forward(self, codes: list[torch.Tensor], sample: bool | None = None,
+                noise: torch.Tensor | None = None) -> dict[str, torch.Tensor]:
         if len(codes) != self.n_modalities:
             raise ValueError(f"ConcatFusion built for {self.n_modalities} modalities, got {len(codes)}")
         return {"z": self.net(torch.cat(codes, dim=-1))}

@@ -17,7 +17,8 @@ Terms (each already multiplied by its weight from the config):
 * ``align``: BCE of the aligned pair's logit against 1 (all rows);
 * ``misalign``: BCE of the misaligned pair's logit against 0, mean over rows with has_partner
   (0 when no row has a partner or the model produced no misaligned logit);
-* ``ee``: MSE of the next end-effector position (mean over rows and the 3 axes);
+* ``ee``: MSE of the next end-effector position (mean over rows and the 3 axes; the trainer feeds it
+  normalized with the proprioception statistics of x, y, z);
 * ``kl``: KL(N(mu, var) || N(0, I)) summed over z, mean over rows (PoE only).
 
 Terms whose head does not exist for the configuration (flow without rgb, alignment without both a
@@ -46,31 +47,70 @@ def flow_endpoint_error(pred: torch.Tensor, target: torch.Tensor, mask: torch.Te
     return (epe * mask).sum() / mask.sum().clamp_min(1.0)
 
 
-def compute_losses(outputs: dict, batch: dict, config: ModelConfig) -> dict[str, torch.Tensor]:
+DENOMINATORS = ("rows", "flow_pixels", "pixels", "partner_rows")
+
+
+def loss_denominators(batch: dict, config: ModelConfig) -> dict[str, torch.Tensor]:
+    """What each loss term is averaged over, counted in this batch (float64 scalars).
+
+    rows: samples; flow_pixels: pixels with flow_mask == 1; pixels: all mask pixels; partner_rows: rows
+    whose misaligned pair is real. Data-parallel training all-reduces (sums) these over the ranks' shards
+    and passes them to :func:`compute_losses`, so every rank's terms are its share of the *global* batch
+    mean and the summed gradients equal those of one process on the whole batch.
+    """
+    rows = _target(batch, "contact_next").shape[0]
+    out = {"rows": torch.tensor(float(rows), dtype=torch.float64)}
+    if config.has_flow:
+        mask = _target(batch, "flow_mask")
+        out["flow_pixels"] = mask.sum(dtype=torch.float64)
+        out["pixels"] = torch.tensor(float(mask.numel()), dtype=torch.float64)
+    if config.has_alignment and "has_partner" in batch:
+        out["partner_rows"] = batch["has_partner"].sum(dtype=torch.float64)
+    return out
+
+
+def compute_losses(outputs: dict, batch: dict, config: ModelConfig,
+                   denominators: dict[str, torch.Tensor] | None = None) -> dict[str, torch.Tensor]:
+    """Weighted loss terms and their sum ``total`` (see the module docstring).
+
+    ``denominators`` (from :func:`loss_denominators`, possibly summed over data-parallel ranks) replace the
+    batch's own counts; each term is then sum over this batch / denominator. Without it the terms are
+    plain batch means.
+    """
+    counts = loss_denominators(batch, config)
+    if denominators is not None:
+        counts.update(denominators)
+    dtype = outputs["contact_logit"].dtype
+
+    def per(key: str) -> torch.Tensor:
+        return counts[key].to(dtype).clamp_min(1.0)
+
     terms: dict[str, torch.Tensor] = {}
     if config.has_flow:
         flow_mask = _target(batch, "flow_mask").to(outputs["flow"].dtype)
-        terms["flow"] = config.flow_weight * flow_endpoint_error(outputs["flow"], _target(batch, "flow"), flow_mask)
+        epe = torch.linalg.vector_norm(outputs["flow"] - _target(batch, "flow"), dim=1, keepdim=True)
+        terms["flow"] = config.flow_weight * (epe * flow_mask).sum() / per("flow_pixels")
         terms["flow_mask"] = config.flow_mask_weight * F.binary_cross_entropy_with_logits(
-            outputs["flow_mask_logit"], flow_mask
-        )
+            outputs["flow_mask_logit"], flow_mask, reduction="sum") / per("pixels")
     contact_logit = outputs["contact_logit"]
     terms["contact"] = config.contact_weight * F.binary_cross_entropy_with_logits(
-        contact_logit, _target(batch, "contact_next").to(contact_logit.dtype).reshape(contact_logit.shape)
-    )
+        contact_logit, _target(batch, "contact_next").to(dtype).reshape(contact_logit.shape), reduction="sum"
+    ) / per("rows")
     if config.has_alignment:
         align = outputs["align_logit"]
-        terms["align"] = config.align_weight * F.binary_cross_entropy_with_logits(align, torch.ones_like(align))
+        terms["align"] = config.align_weight * F.binary_cross_entropy_with_logits(
+            align, torch.ones_like(align), reduction="sum") / per("rows")
         mis = outputs.get("align_logit_misaligned")
         if mis is not None:
             rows = _target(batch, "has_partner").to(mis.dtype).reshape(mis.shape)
             bce = F.binary_cross_entropy_with_logits(mis, torch.zeros_like(mis), reduction="none")
-            terms["misalign"] = config.misalign_weight * (bce * rows).sum() / rows.sum().clamp_min(1.0)
+            terms["misalign"] = config.misalign_weight * (bce * rows).sum() / per("partner_rows")
         else:
             terms["misalign"] = align.new_zeros(())
     ee = outputs["ee_next"]
-    terms["ee"] = config.ee_weight * F.mse_loss(ee, _target(batch, "ee_next").to(ee.dtype))
+    terms["ee"] = config.ee_weight * F.mse_loss(ee, _target(batch, "ee_next").to(ee.dtype), reduction="sum") \
+        / (per("rows") * ee.shape[-1])
     if config.fusion == "poe":
-        terms["kl"] = config.kl_weight * kl_to_standard_normal(outputs["mu"], outputs["var"]).mean()
+        terms["kl"] = config.kl_weight * kl_to_standard_normal(outputs["mu"], outputs["var"]).sum() / per("rows")
     terms["total"] = torch.stack(list(terms.values())).sum()
     return terms

@@ -12,6 +12,8 @@ key                  shape                meaning
 ``action``           (B, 3)               end-effector displacement (normalized); forward only
 ``ft_partner``       (B, 32, 6)           optional: F/T from another segment (misaligned pair)
 ``proprio_partner``  (B, 13)              optional: proprio from the same other sample
+``z_noise``          (B, z_dim)           optional: N(0, I) draw for the PoE sample (training)
+``z_noise_partner``  (B, z_dim)           optional: the same for the misaligned pair's sample
 ===================  ===================  =====================================================
 
 Only the keys of the configured modalities are read. Switching a modality off removes its encoder
@@ -209,8 +211,8 @@ class MultimodalModel(nn.Module):
                 codes[m] = self.encoders[m](batch[m])
         return codes, skips
 
-    def _fuse(self, codes: dict, sample: bool | None) -> dict:
-        return self.fusion([codes[m] for m in self.config.modalities], sample=sample)
+    def _fuse(self, codes: dict, sample: bool | None, noise: torch.Tensor | None = None) -> dict:
+        return self.fusion([codes[m] for m in self.config.modalities], sample=sample, noise=noise)
 
     def encode_distribution(self, batch: dict, sample: bool | None = None) -> dict[str, torch.Tensor]:
         """z (and mu, var for PoE) from the configured modalities; ``sample`` None = sample iff training."""
@@ -236,7 +238,7 @@ class MultimodalModel(nn.Module):
         cfg = self.config
         self._check_inputs(batch, cfg.modalities + ("action",))
         codes, skips = self._modality_codes(batch, cfg.modalities)
-        fused = self._fuse(codes, None)
+        fused = self._fuse(codes, None, batch.get("z_noise"))
         z = fused["z"]
         out = dict(fused)
         feature = self.action_feature(z, self.action_encoder(batch["action"]))
@@ -256,5 +258,6 @@ class MultimodalModel(nn.Module):
                 self._check_inputs({**partner, "ref": z}, cfg.haptic_modalities + ("ref",))
                 partner_codes, _ = self._modality_codes(partner, cfg.haptic_modalities)
                 mixed = {**codes, **partner_codes}
-                out["align_logit_misaligned"] = self.align_head(self._fuse(mixed, None)["z"])
+                mixed_z = self._fuse(mixed, None, batch.get("z_noise_partner"))["z"]
+                out["align_logit_misaligned"] = self.align_head(mixed_z)
         return out
