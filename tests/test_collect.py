@@ -210,3 +210,24 @@ def test_push_to_the_store_and_pull_back_identically(collected, tmp_path, monkey
     assert len(ds) == summary["frames"]
     with pytest.raises(ValueError, match="immutable"):
         store.publish(root, "pegs", "v1")
+
+
+def test_relabel_with_min_distance_gives_far_partners(collected, tmp_path):
+    """`vt label --min-distance-mm`: every partner's end effector is that far from its frame's."""
+    from vtdata.merge import merge_datasets
+
+    root, _ = collected
+    out = tmp_path / "far"
+    merge_datasets([root], out, alignment=AlignmentParams(min_shift=1, max_shift=4, seed=3, min_distance_mm=5.0))
+    tables = _tables(out)
+    index = np.concatenate([t.column("index").to_numpy() for t in tables])
+    episode = np.concatenate([t.column("episode_index").to_numpy() for t in tables])
+    state = np.concatenate([np.stack(t.column(schema.STATE).to_numpy(zero_copy_only=False)) for t in tables])
+    partner = np.concatenate([t.column(schema.PARTNER).to_numpy() for t in tables])
+    tip = dict(zip(index.tolist(), state[:, :3]))
+    ep_of = dict(zip(index.tolist(), episode.tolist()))
+    ok = partner >= 0
+    assert ok.mean() > 0.3
+    for i, p in zip(index[ok].tolist(), partner[ok].tolist()):
+        assert ep_of[p] == ep_of[i]
+        assert np.linalg.norm(tip[p] - tip[i]) >= 0.005 - 1e-9

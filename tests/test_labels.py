@@ -455,3 +455,40 @@ def test_alignment_params_are_validated():
         misaligned_partners([5, 5], episode_indices=[1, 1])
     with pytest.raises(ValueError, match="episode_lengths must be >= 0"):
         misaligned_partners([5, -1])
+
+
+# ---------------------------------------------------------------- partners far enough to tell apart
+def test_min_distance_partners_by_hand():
+    from vtdata.labels import AlignmentParams, episode_partners
+
+    tips = np.zeros((6, 3))
+    tips[3:, 0] = 0.05  # two clusters 5 cm apart
+    params = AlignmentParams(min_shift=1, max_shift=2, seed=0, min_distance_mm=30.0)
+    partner, shift = episode_partners(6, params, 0, tips=tips)
+    assert np.array_equal(partner - np.arange(6), shift)
+    assert partner[0] in (3, 4, 5)  # nothing far enough within 2 steps: any far frame
+    assert partner[1] in (3,)  # within 2 steps of frame 1, only frame 3 is in the other cluster
+    assert partner[2] in (3, 4)
+    assert partner[3] in (1, 2)
+    assert partner[4] in (2,)
+    assert partner[5] in (0, 1, 2)
+    # the rule never keeps a close partner; a still episode has none
+    still, _ = episode_partners(6, params, 0, tips=np.zeros((6, 3)))
+    assert (still == -1).all()
+
+
+def test_min_distance_off_keeps_the_time_shift_draws():
+    from vtdata.labels import AlignmentParams, episode_partners
+
+    a = episode_partners(40, AlignmentParams(2, 10, 7), 3)
+    b = episode_partners(40, AlignmentParams(2, 10, 7, min_distance_mm=0.0), 3, tips=np.random.rand(40, 3))
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+
+
+def test_min_distance_needs_tips_and_a_valid_value():
+    from vtdata.labels import AlignmentParams, episode_partners
+
+    with pytest.raises(ValueError, match="tips"):
+        episode_partners(5, AlignmentParams(1, 2, 0, min_distance_mm=5.0), 0)
+    with pytest.raises(ValueError, match="min_distance_mm"):
+        AlignmentParams(min_distance_mm=-1.0)

@@ -162,6 +162,24 @@ def _link_or_copy(src: Path, dst: Path) -> None:
         shutil.copy2(src, dst)
 
 
+def _plan_tips(plan: list) -> np.ndarray:
+    """(N, 3) end-effector positions (observation.state[:3]) of the planned episodes, in plan order."""
+    from vtdata.loader import read_parquet_columns
+
+    parts, tables = [], {}
+    for src, info, ep in plan:
+        data_file = src / info["data_path"].format(chunk_index=ep["data/chunk_index"], file_index=ep["data/file_index"])
+        if data_file not in tables:
+            tables.clear()
+            tables[data_file] = read_parquet_columns(data_file, ["index", "episode_index", schema.STATE])
+        table = tables[data_file]
+        table = table.filter(pc.equal(table.column("episode_index"), ep["episode_index"]))
+        order = np.argsort(column_to_numpy(table.column("index")), kind="stable")
+        state = column_to_numpy(table.column(schema.STATE)).reshape(table.num_rows, -1)[order]
+        parts.append(state[:, :3])
+    return np.concatenate(parts) if parts else np.zeros((0, 3))
+
+
 def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = ContactParams(),
                    alignment: AlignmentParams = AlignmentParams(), vt_meta: dict | None = None,
                    replace: bool = False, tasks: list[str] | None = None,
@@ -215,7 +233,8 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
             plan.append((src, info, ep))
 
     lengths = [int(ep["length"]) for _, _, ep in plan]
-    partners, shifts = misaligned_partners(lengths, alignment, episode_indices=list(range(len(plan))))
+    tips = _plan_tips(plan) if alignment.min_distance_mm > 0 else None
+    partners, shifts = misaligned_partners(lengths, alignment, episode_indices=list(range(len(plan))), tips=tips)
     found_tasks = {t for _, _, ep in plan for t in ep["tasks"]}
     if tasks is None:  # the sources' own task lists, in order of first appearance
         tasks = []

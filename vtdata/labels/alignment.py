@@ -37,11 +37,19 @@ class AlignmentParams:
         for the haptic signal to differ visibly from the aligned one.
     max_shift: steps, >= min_shift (default 10, 0.5 s).
     seed: int >= 0, combined with each episode's index to seed its draws.
+    min_distance_mm: float >= 0 (default 0: off). When > 0 a partner's end-effector
+        (tip) must be at least this far from the frame's, so that the misaligned
+        pair is physically distinguishable (the released code rejected partners
+        closer than 6 cm). A drawn partner that is too close is replaced by one
+        drawn uniformly among the frames min_shift..max_shift steps away that are
+        far enough, else among all such frames of the episode at least
+        min_shift away, else the frame has no partner. Needs the tip positions.
     """
 
     min_shift: int = 2
     max_shift: int = 10
     seed: int = 0
+    min_distance_mm: float = 0.0
 
     def __post_init__(self):
         for name in ("min_shift", "max_shift", "seed"):
@@ -53,10 +61,14 @@ class AlignmentParams:
             )
         if self.seed < 0:
             raise ValueError(f"seed must be >= 0, got {self.seed}")
+        d = self.min_distance_mm
+        if isinstance(d, bool) or not isinstance(d, (int, float, np.integer, np.floating)) or not np.isfinite(d) \
+                or d < 0:
+            raise ValueError(f"min_distance_mm must be a finite number >= 0, got {d!r}")
 
 
 def episode_partners(length: int, params: AlignmentParams = AlignmentParams(),
-                     episode_index: int = 0) -> tuple[np.ndarray, np.ndarray]:
+                     episode_index: int = 0, tips=None) -> tuple[np.ndarray, np.ndarray]:
     """(partner, shift), each (length,) int64, for one episode, in frame indices local to it.
 
     Each frame t draws |shift| uniformly from [min_shift, max_shift] and a sign
@@ -66,7 +78,10 @@ def episode_partners(length: int, params: AlignmentParams = AlignmentParams(),
     other direction does not fit either, the shift becomes the largest one in
     [min_shift, max_shift] that fits, on the side with more room (the drawn
     side on a tie). Frames with no frame at least min_shift away get
-    partner -1 and shift 0.
+    partner -1 and shift 0. With params.min_distance_mm > 0, `tips` (length, 3)
+    end-effector positions in metres are required and too-close partners are
+    redrawn (see AlignmentParams) from a second generator seeded with
+    (params.seed, episode_index, 1).
     """
     if not _is_int(length) or length < 0:
         raise ValueError(f"episode length must be an integer >= 0, got {length!r}")
@@ -94,11 +109,41 @@ def episode_partners(length: int, params: AlignmentParams = AlignmentParams(),
 
     partner = np.where(has_partner, t + shift, NO_PARTNER).astype(np.int64)
     shift = np.where(has_partner, shift, 0).astype(np.int64)
+    if params.min_distance_mm > 0:
+        partner, shift = _far_enough(partner, shift, params, episode_index, tips)
+    return partner, shift
+
+
+def _far_enough(partner: np.ndarray, shift: np.ndarray, params: AlignmentParams, episode_index: int,
+                tips) -> tuple[np.ndarray, np.ndarray]:
+    length = partner.shape[0]
+    if tips is None:
+        raise ValueError("min_distance_mm > 0 needs the end-effector positions (tips) of the episode")
+    tips = np.asarray(tips, dtype=np.float64)
+    if tips.shape != (length, 3):
+        raise ValueError(f"tips must be ({length}, 3) positions in metres, got shape {tips.shape}")
+    limit = params.min_distance_mm / 1000.0
+    rng = np.random.default_rng([params.seed, int(episode_index), 1])
+    partner, shift = partner.copy(), shift.copy()
+    t_all = np.arange(length)
+    for t in range(length):
+        p = partner[t]
+        if p >= 0 and np.linalg.norm(tips[p] - tips[t]) >= limit:
+            continue
+        gap = np.abs(t_all - t)
+        far = (gap >= params.min_shift) & (np.linalg.norm(tips - tips[t], axis=1) >= limit)
+        near = far & (gap <= params.max_shift)
+        pool = np.flatnonzero(near if near.any() else far)
+        if pool.size:
+            choice = int(pool[rng.integers(pool.size)])
+            partner[t], shift[t] = choice, choice - t
+        else:
+            partner[t], shift[t] = NO_PARTNER, 0
     return partner, shift
 
 
 def misaligned_partners(episode_lengths, params: AlignmentParams = AlignmentParams(),
-                        episode_indices=None) -> tuple[np.ndarray, np.ndarray]:
+                        episode_indices=None, tips=None) -> tuple[np.ndarray, np.ndarray]:
     """(partner, shift), each (N,) int64 with N = sum(episode_lengths), in global frame indices.
 
     Episodes are laid end to end: frame t of episode e has global index
@@ -110,6 +155,9 @@ def misaligned_partners(episode_lengths, params: AlignmentParams = AlignmentPara
     its own index and its length, never on the other episodes, so a dataset
     merged from shards gets the same partners as if labelled in one go,
     provided each shard passes its episodes' dataset-wide indices.
+
+    tips: (N, 3) end-effector positions in metres, in the same global order;
+    needed only when params.min_distance_mm > 0.
     """
     lengths = np.asarray(episode_lengths)
     if lengths.ndim != 1 or (lengths.size and not np.issubdtype(lengths.dtype, np.integer)):
@@ -131,8 +179,13 @@ def misaligned_partners(episode_lengths, params: AlignmentParams = AlignmentPara
             raise ValueError(f"episode_indices must be distinct, got {indices.tolist()}")
     partners, shifts = [np.zeros(0, dtype=np.int64)], [np.zeros(0, dtype=np.int64)]
     offset = 0
+    if tips is not None:
+        tips = np.asarray(tips, dtype=np.float64)
+        if tips.shape != (int(lengths.sum()), 3):
+            raise ValueError(f"tips must be ({int(lengths.sum())}, 3), got shape {tips.shape}")
     for length, index in zip(lengths.tolist(), indices.tolist()):
-        p, s = episode_partners(length, params, index)
+        p, s = episode_partners(length, params, index,
+                                None if tips is None else tips[offset:offset + length])
         partners.append(np.where(p >= 0, p + offset, NO_PARTNER))
         shifts.append(s)
         offset += length
