@@ -5,6 +5,10 @@ in ONE commit on ``main`` and only then creates the tag: until the tag exists no
 and an existing tag is never moved (versions are immutable). ``pull_dataset`` downloads a revision
 (tag, branch or commit sha) with ``snapshot_download``; the commit sha is the immutable id.
 
+Trained models go the same way to *model* repos: ``push_model`` commits a model directory (checked
+against its checkpoint.json) with its model card as README.md in one commit and tags it; ``pull_model``
+downloads a revision and checks model.safetensors against the sha256 that checkpoint.json records.
+
 The Hub is reached only when one of these functions is called. The endpoint comes from ``HF_ENDPOINT``
 (read at call time; default https://huggingface.co), the token from ``HF_TOKEN`` or the saved login.
 Nothing here validates the card against the public Hub (``RepoCard.validate()`` would post to
@@ -25,6 +29,7 @@ from .store import (
     VersionExistsError,
     VersionNotFoundError,
     _dataset_files,
+    _remove_tree,
     check_dataset_dir,
     content_hash,
     materialize,
@@ -32,6 +37,7 @@ from .store import (
 )
 
 REPO_TYPE = "dataset"
+MODEL_REPO_TYPE = "model"
 CARD_PATH = "README.md"
 _SHA_RE = re.compile(r"[0-9a-f]{40}")
 
@@ -42,6 +48,10 @@ class HubError(StoreError):
 
 class HubUnreachableError(HubError, ConnectionError):
     """The Hub endpoint could not be reached, or offline mode is on."""
+
+
+class HubRepoNotFoundError(VersionNotFoundError):
+    """No repo of that type and id on the endpoint (or a private one the token cannot see)."""
 
 
 def hub_endpoint(endpoint: str | None = None) -> str:
@@ -132,12 +142,77 @@ def _api(endpoint: str, token: str | bool | None):
     return HfApi(endpoint=endpoint, token=token, library_name="vt")
 
 
-def list_tags(repo_id: str, *, token: str | bool | None = None, endpoint: str | None = None) -> dict[str, str]:
-    """{tag: commit sha} of a dataset repo."""
+def list_tags(repo_id: str, *, token: str | bool | None = None, endpoint: str | None = None,
+              repo_type: str = REPO_TYPE) -> dict[str, str]:
+    """{tag: commit sha} of a dataset repo (``repo_type="model"``: of a model repo)."""
     endpoint = hub_endpoint(endpoint)
     with _hub_errors(endpoint, f"list the tags of {repo_id}"):
-        refs = _api(endpoint, token).list_repo_refs(repo_id, repo_type=REPO_TYPE)
+        refs = _api(endpoint, token).list_repo_refs(repo_id, repo_type=repo_type)
     return {tag.name: tag.target_commit for tag in refs.tags}
+
+
+def _push_tree(src: Path, repo_id: str, version: str, card_text: str, *, repo_type: str, what: str,
+               description: str, private: bool | None, token: str | bool | None, endpoint: str,
+               commit_message: str | None) -> dict[str, Any]:
+    """Commit the files of ``src`` (no dot-files, no ``images/``) + README.md = ``card_text`` to ``main`` of
+    a ``repo_type`` repo in ONE commit (deleting what the previous head had and this version lacks), then
+    tag the commit ``version``. Refuses an existing tag (or a branch of that name)."""
+    from huggingface_hub import CommitOperationAdd, CommitOperationDelete
+    from huggingface_hub.errors import HfHubHTTPError
+
+    api = _api(endpoint, token)
+    ref = f"hf:{repo_id}@{version}"
+
+    with _hub_errors(endpoint, f"push {ref}"):
+        api.create_repo(repo_id, repo_type=repo_type, private=private, exist_ok=True)
+        refs = api.list_repo_refs(repo_id, repo_type=repo_type)
+        tags = {t.name: t.target_commit for t in refs.tags}
+        if version in tags:
+            raise VersionExistsError(
+                f"{ref} exists already on {endpoint} (tag {version!r} -> commit {tags[version]}); versions are "
+                "immutable: push under a new version")
+        branches = {b.name: b.target_commit for b in refs.branches}
+        if version in branches:
+            raise ValueError(f"{repo_id} on {endpoint} has a branch named {version!r}; a version tag of the same "
+                             "name would be ambiguous: choose another version")
+        head = branches.get("main")
+        remote_files = set(api.list_repo_files(repo_id, repo_type=repo_type, revision=head)) if head else set()
+
+        local = [(rel, path) for rel, path in _dataset_files(src) if rel != CARD_PATH]
+        additions = [CommitOperationAdd(path_in_repo=rel, path_or_fileobj=str(path)) for rel, path in local]
+        additions.append(CommitOperationAdd(path_in_repo=CARD_PATH, path_or_fileobj=card_text.encode("utf-8")))
+        keep = {op.path_in_repo for op in additions}
+        deletions = [CommitOperationDelete(path_in_repo=p) for p in sorted(remote_files)
+                     if p not in keep and not p.split("/")[-1].startswith(".")]
+        # create_commit, not upload_folder: with hf_xet installed, upload_folder (1.33) runs a pipelined
+        # upload that may split a large folder over several commits; a version must be one commit.
+        commit = api.create_commit(
+            repo_id, operations=[*deletions, *additions], repo_type=repo_type, revision="main",
+            parent_commit=head,
+            commit_message=commit_message or f"vt: {what} version {version}",
+            commit_description=description,
+        )
+        try:
+            api.create_tag(repo_id, tag=version, revision=commit.oid, repo_type=repo_type,
+                           tag_message=f"vt {what} version {version}")
+        except HfHubHTTPError as exc:
+            if exc.response is not None and exc.response.status_code == 409:
+                raise VersionExistsError(f"{ref} was created on {endpoint} while this push ran; versions are "
+                                         "immutable: push under a new version") from exc
+            raise
+    return {
+        "ref": ref,
+        "repo_id": repo_id,
+        "repo_type": repo_type,
+        "version": version,
+        "commit": commit.oid,
+        "commit_url": str(commit.commit_url),
+        "endpoint": endpoint,
+        "files": len(additions),
+        "deleted": len(deletions),
+        "source": str(src),
+        "source_content_hash": content_hash(src),
+    }
 
 
 def push_dataset(src_dir: str | os.PathLike, repo_id: str, version: str, card_text: str, *,
@@ -150,68 +225,77 @@ def push_dataset(src_dir: str | os.PathLike, repo_id: str, version: str, card_te
     ``main`` (files of the previous head that are not in this dataset are deleted in the same commit, so
     the tagged snapshot is exactly this dataset), then tags that commit. Returns repo_id, version, commit.
     """
-    from huggingface_hub import CommitOperationAdd, CommitOperationDelete
-    from huggingface_hub.errors import HfHubHTTPError
-
     _check_repo_version(repo_id, version)
     src = Path(src_dir).expanduser().resolve()
     info = check_dataset_dir(src)
-    endpoint = hub_endpoint(endpoint)
-    api = _api(endpoint, token)
-    ref = f"hf:{repo_id}@{version}"
+    result = _push_tree(
+        src, repo_id, version, card_text, repo_type=REPO_TYPE, what="dataset",
+        description=(f"{info.get('total_episodes')} episodes, {info.get('total_frames')} frames, "
+                     f"LeRobot {info.get('codebase_version')}; tagged {version}"),
+        private=private, token=token, endpoint=hub_endpoint(endpoint), commit_message=commit_message)
+    result.update(kind="dataset", total_episodes=info.get("total_episodes"),
+                  total_frames=info.get("total_frames"))
+    return result
 
-    with _hub_errors(endpoint, f"push {ref}"):
-        api.create_repo(repo_id, repo_type=REPO_TYPE, private=private, exist_ok=True)
-        refs = api.list_repo_refs(repo_id, repo_type=REPO_TYPE)
-        tags = {t.name: t.target_commit for t in refs.tags}
-        if version in tags:
-            raise VersionExistsError(
-                f"{ref} exists already on {endpoint} (tag {version!r} -> commit {tags[version]}); versions are "
-                "immutable: push under a new version")
-        branches = {b.name: b.target_commit for b in refs.branches}
-        if version in branches:
-            raise ValueError(f"{repo_id} on {endpoint} has a branch named {version!r}; a version tag of the same "
-                             "name would be ambiguous: choose another version")
-        head = branches.get("main")
-        remote_files = set(api.list_repo_files(repo_id, repo_type=REPO_TYPE, revision=head)) if head else set()
 
-        local = [(rel, path) for rel, path in _dataset_files(src) if rel != CARD_PATH]
-        additions = [CommitOperationAdd(path_in_repo=rel, path_or_fileobj=str(path)) for rel, path in local]
-        additions.append(CommitOperationAdd(path_in_repo=CARD_PATH, path_or_fileobj=card_text.encode("utf-8")))
-        keep = {op.path_in_repo for op in additions}
-        deletions = [CommitOperationDelete(path_in_repo=p) for p in sorted(remote_files)
-                     if p not in keep and not p.split("/")[-1].startswith(".")]
-        # create_commit, not upload_folder: with hf_xet installed, upload_folder (1.33) runs a pipelined
-        # upload that may split a large folder over several commits; a version must be one commit.
-        commit = api.create_commit(
-            repo_id, operations=[*deletions, *additions], repo_type=REPO_TYPE, revision="main",
-            parent_commit=head,
-            commit_message=commit_message or f"vt: dataset version {version}",
-            commit_description=(f"{info.get('total_episodes')} episodes, {info.get('total_frames')} frames, "
-                                f"LeRobot {info.get('codebase_version')}; tagged {version}"),
-        )
+def push_model(src_dir: str | os.PathLike, repo_id: str, version: str, card_text: str | None = None, *,
+               private: bool | None = None, token: str | bool | None = None, endpoint: str | None = None,
+               commit_message: str | None = None, card_extra: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Push a trained model directory to a Hub *model* repo as the immutable version (tag) ``version``.
+
+    The directory is checked first (checkpoint.json + model.safetensors, every file checkpoint.json lists
+    matching its sha256: vtdata.model_store.check_model_dir). The card (README.md) is ``card_text``; else
+    the directory's own README.md; else ``render_model_card(src_dir, card_extra + repo_id/version)``.
+    Everything goes in one commit on ``main``, which is then tagged, exactly as for datasets.
+    """
+    from .model_cards import render_model_card
+    from .model_store import CARD_FILE, check_model_dir, model_summary
+
+    _check_repo_version(repo_id, version)
+    src = Path(src_dir).expanduser().resolve()
+    meta = check_model_dir(src)
+    card_source = "given"
+    if card_text is None:
+        if (src / CARD_FILE).is_file():
+            card_text, card_source = (src / CARD_FILE).read_text(encoding="utf-8"), "directory"
+        else:
+            card_text, card_source = render_model_card(
+                src, {**(card_extra or {}), "repo_id": repo_id, "version": version}), "rendered"
+    summary = model_summary(meta)
+    result = _push_tree(
+        src, repo_id, version, card_text, repo_type=MODEL_REPO_TYPE, what="model",
+        description=(f"epoch {summary['epoch']}, modalities {', '.join(summary['modalities'])}, "
+                     f"{summary['fusion']} fusion, z {summary['z_dim']}; trained on "
+                     f"{summary['dataset_reference'] or 'a dataset'} ({summary['dataset_immutable_id']}); "
+                     f"tagged {version}"),
+        private=private, token=token, endpoint=hub_endpoint(endpoint), commit_message=commit_message)
+    result.update(kind="model", card=card_source, **summary)
+    return result
+
+
+def _download(repo_id: str, revision: str, *, repo_type: str, token: str | bool | None,
+              endpoint: str) -> tuple[Path, str]:
+    """snapshot_download a revision of a repo into the HF cache; (snapshot path, commit sha)."""
+    from huggingface_hub import snapshot_download
+    from huggingface_hub.errors import RepositoryNotFoundError, RevisionNotFoundError
+
+    ref = f"hf:{repo_id}@{revision}"
+    with _hub_errors(endpoint, f"pull {ref}"):
         try:
-            api.create_tag(repo_id, tag=version, revision=commit.oid, repo_type=REPO_TYPE,
-                           tag_message=f"vt dataset version {version}")
-        except HfHubHTTPError as exc:
-            if exc.response is not None and exc.response.status_code == 409:
-                raise VersionExistsError(f"{ref} was created on {endpoint} while this push ran; versions are "
-                                         "immutable: push under a new version") from exc
-            raise
-    return {
-        "ref": ref,
-        "repo_id": repo_id,
-        "version": version,
-        "commit": commit.oid,
-        "commit_url": str(commit.commit_url),
-        "endpoint": endpoint,
-        "files": len(additions),
-        "total_episodes": info.get("total_episodes"),
-        "total_frames": info.get("total_frames"),
-        "deleted": len(deletions),
-        "source": str(src),
-        "source_content_hash": content_hash(src),
-    }
+            path = Path(snapshot_download(repo_id, repo_type=repo_type, revision=revision, endpoint=endpoint,
+                                          token=token, cache_dir=_cache_dir()))
+        except RevisionNotFoundError:
+            tags = sorted(list_tags(repo_id, token=token, endpoint=endpoint, repo_type=repo_type))
+            listing = f"tags of {repo_id}: {', '.join(tags)}" if tags else f"{repo_id} has no tags (no versions)"
+            raise VersionNotFoundError(f"{ref}: no revision {revision!r} in the {repo_type} repo on {endpoint}; "
+                                       f"{listing}") from None
+        except RepositoryNotFoundError:
+            raise HubRepoNotFoundError(f"{ref}: no {repo_type} repo {repo_id} on {endpoint} (or it is private and "
+                                       "the token, HF_TOKEN, has no access)") from None
+        sha = path.name
+        if not _SHA_RE.fullmatch(sha):
+            sha = _api(endpoint, token).repo_info(repo_id, repo_type=repo_type, revision=revision).sha
+    return path, sha
 
 
 def pull_dataset(repo_id: str, revision: str, to_dir: str | os.PathLike | None = None, *,
@@ -222,26 +306,47 @@ def pull_dataset(repo_id: str, revision: str, to_dir: str | os.PathLike | None =
     with ``to_dir`` the snapshot is copied into that new folder (through a temporary sibling and an
     atomic rename; dot-files such as .gitattributes are left out).
     """
-    from huggingface_hub import snapshot_download
-    from huggingface_hub.errors import RepositoryNotFoundError, RevisionNotFoundError
-
     _check_repo_version(repo_id, revision)
     endpoint = hub_endpoint(endpoint)
-    ref = f"hf:{repo_id}@{revision}"
-    with _hub_errors(endpoint, f"pull {ref}"):
-        try:
-            path = Path(snapshot_download(repo_id, repo_type=REPO_TYPE, revision=revision, endpoint=endpoint,
-                                          token=token, cache_dir=_cache_dir()))
-        except RevisionNotFoundError:
-            tags = sorted(list_tags(repo_id, token=token, endpoint=endpoint))
-            listing = f"tags of {repo_id}: {', '.join(tags)}" if tags else f"{repo_id} has no tags (no versions)"
-            raise VersionNotFoundError(f"{ref}: no revision {revision!r} on {endpoint}; {listing}") from None
-        except RepositoryNotFoundError:
-            raise VersionNotFoundError(f"{ref}: no dataset repo {repo_id} on {endpoint} (or it is private and the "
-                                       "token, HF_TOKEN, has no access)") from None
-        sha = path.name
-        if not _SHA_RE.fullmatch(sha):
-            sha = _api(endpoint, token).dataset_info(repo_id, revision=revision).sha
+    path, sha = _download(repo_id, revision, repo_type=REPO_TYPE, token=token, endpoint=endpoint)
     if to_dir is None:
         return path, sha
     return materialize(path, to_dir), sha
+
+
+def pull_model(repo_id: str, revision: str, to_dir: str | os.PathLike | None = None, *,
+               token: str | bool | None = None, endpoint: str | None = None) -> tuple[Path, str]:
+    """Download ``revision`` (tag, branch or commit sha) of a model repo; return (path, commit sha).
+
+    The snapshot must be a vt model directory, and every file its checkpoint.json lists (model.safetensors
+    always) must match the recorded sha256: else NotAModelError / ModelIntegrityError naming the file.
+    ``to_dir`` as for :func:`pull_dataset`; the copy is checked again (and removed if it does not match).
+    """
+    from .model_store import check_model_dir
+
+    _check_repo_version(repo_id, revision)
+    endpoint = hub_endpoint(endpoint)
+    path, sha = _download(repo_id, revision, repo_type=MODEL_REPO_TYPE, token=token, endpoint=endpoint)
+    where = f"hf:{repo_id}@{revision} (commit {sha} on {endpoint})"
+    _check_model_snapshot(path, where, check_model_dir)
+    if to_dir is None:
+        return path, sha
+    target = materialize(path, to_dir)
+    try:
+        _check_model_snapshot(target, f"the copy of {where} in {target}", check_model_dir)
+    except BaseException:
+        _remove_tree(target)
+        raise
+    return target, sha
+
+
+def _check_model_snapshot(path: Path, where: str, check) -> None:
+    from .model_store import ModelIntegrityError, NotAModelError
+
+    note = " (the version on the Hub is damaged or not a model: push a complete model directory under a new version)"
+    try:
+        check(path)
+    except ModelIntegrityError as exc:
+        raise ModelIntegrityError(f"{where}: {exc}{note}") from None
+    except NotAModelError as exc:
+        raise NotAModelError(f"{where} is not a complete vt model: {exc}{note}") from None

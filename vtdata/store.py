@@ -13,6 +13,9 @@ The local store keeps finalized LeRobot v3.0 dataset directories::
 
 A version is visible once its manifest exists; it is written last, atomically, after the directory has
 been copied, fsynced and renamed into place. Versions are immutable: publishing one that exists fails.
+
+Trained models (directories written by ``vtmodels.train``) live beside them with the same guarantees,
+under ``<home>/models/<NAME>/<VERSION>/`` (see :mod:`vtdata.model_store`).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ import tempfile
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any, Callable, Iterator
 
 CODEBASE_VERSION = "v3.0"  # the LeRobot dataset format this project writes (lerobot 0.6.1)
 HASH_PREFIX = "sha256:"
@@ -393,14 +396,22 @@ def _now() -> str:
 
 
 class LocalStore:
-    """Immutable dataset versions under ``<home>/datasets/<NAME>/<VERSION>/``."""
+    """Immutable dataset versions under ``<home>/datasets/<NAME>/<VERSION>/``.
+
+    Subclasses keep other kinds of artifact in another namespace with the same guarantees (see
+    :class:`vtdata.model_store.ModelStore`, ``<home>/models/``): set ``NAMESPACE`` and ``KIND`` and publish
+    through :meth:`_publish_tree`.
+    """
+
+    NAMESPACE = "datasets"
+    KIND = "dataset"
 
     def __init__(self, home: str | os.PathLike | None = None):
         self.home = Path(home).expanduser() if home is not None else default_home()
-        self.root = self.home / "datasets"
+        self.root = self.home / self.NAMESPACE
 
     def __repr__(self) -> str:
-        return f"LocalStore({str(self.home)!r})"
+        return f"{type(self).__name__}({str(self.home)!r})"
 
     # paths
     def version_dir(self, name: str, version: str) -> Path:
@@ -430,6 +441,23 @@ class LocalStore:
         _check_name_version(name, version)
         src = Path(src_dir).expanduser().resolve()
         info = check_dataset_dir(src)
+        return self._publish_tree(src, name, version, describe=lambda _tmp: {
+            "codebase_version": info.get("codebase_version"),
+            "total_episodes": info.get("total_episodes"),
+            "total_frames": info.get("total_frames"),
+            "fps": info.get("fps"),
+            "robot_type": info.get("robot_type"),
+        })
+
+    def _publish_tree(self, src: Path, name: str, version: str, *,
+                      describe: Callable[[Path], dict[str, Any]],
+                      finish: Callable[[Path], None] | None = None) -> dict[str, Any]:
+        """The atomic part of every publish: copy ``src`` (already checked) into the store as name@version.
+
+        ``finish(tmp)``, if given, runs on the temporary copy before it is renamed into place (to check it,
+        or to add files, e.g. a model card; files it adds are made read-only here); ``describe(tmp)`` gives
+        the kind-specific manifest fields. The content hash is of what is stored.
+        """
         if self.manifest_path(name, version).exists():
             raise self._exists_error(name, version)
 
@@ -441,19 +469,23 @@ class LocalStore:
         renamed = False
         try:
             digest = copy_dataset(src, tmp, read_only=True)
+            if finish is not None:
+                finish(tmp)
+                for _, path in _dataset_files(tmp):
+                    if os.stat(path).st_mode & stat.S_IWUSR:
+                        os.chmod(path, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
+                _fsync_dir(tmp)
+                digest = content_hash(tmp)
             files = _dataset_files(tmp)
             manifest = {
                 "name": name,
                 "version": version,
                 "ref": f"{name}@{version}",
+                "kind": self.KIND,
                 "content_hash": digest,
                 "created": _now(),
                 "source": str(src),
-                "codebase_version": info.get("codebase_version"),
-                "total_episodes": info.get("total_episodes"),
-                "total_frames": info.get("total_frames"),
-                "fps": info.get("fps"),
-                "robot_type": info.get("robot_type"),
+                **describe(tmp),
                 "files": len(files),
                 "bytes": sum(p.stat().st_size for _, p in files),
             }
@@ -496,7 +528,7 @@ class LocalStore:
             listing = f"versions of {name}: {', '.join(versions)}"
         else:
             names = self.names()
-            listing = (f"no versions of {name!r}; datasets in the store: {', '.join(names)}" if names
+            listing = (f"no versions of {name!r}; {self.KIND}s in the store: {', '.join(names)}" if names
                        else "the store is empty")
         return VersionNotFoundError(f"{name}@{version} is not in the local store ({self.root}); {listing}")
 
@@ -509,6 +541,7 @@ class LocalStore:
         return Path(manifest["path"]), manifest["content_hash"]
 
     def names(self) -> list[str]:
+        """Names with a folder in the store (see :meth:`versions` for the ones that hold a version)."""
         if not self.root.is_dir():
             return []
         return sorted(p.name for p in self.root.iterdir() if p.is_dir() and not p.name.startswith("."))
