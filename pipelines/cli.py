@@ -186,7 +186,8 @@ def cmd_collect(args) -> dict:
             first_episode=args.first_episode, heuristic_share=args.heuristic_share, max_steps=args.max_steps,
             clearance_mm=args.clearance_mm, image_size=args.image_size,
             contact=ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n),
-            alignment=AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.seed),
+            alignment=AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.seed,
+                                      min_distance_mm=args.min_distance_mm),
         )
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -226,7 +227,8 @@ def cmd_label(args) -> dict:
     try:
         contact = ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n,
                                 filter_samples=args.contact_filter)
-        alignment = AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.shift_seed)
+        alignment = AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.shift_seed,
+                                    min_distance_mm=args.min_distance_mm)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     source = Path(args.dataset)
@@ -415,10 +417,11 @@ def build_parser() -> argparse.ArgumentParser:
     mg.add_argument("--out", required=True, help="output directory (must not exist)")
     mg.set_defaults(func=cmd_merge)
 
-    from pipelines import datasets_cli, inspect_cli
+    from pipelines import datasets_cli, inspect_cli, repr_cli
 
     datasets_cli.register(sub, common)
     inspect_cli.register(sub, common)
+    repr_cli.register(sub, common)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures measured side by side")
     bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", required=True, parser_class=_Parser)
@@ -445,6 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     from pipelines import load_cli
 
     load_cli.add_bench_load(bench_sub, common)
+    repr_cli.add_bench_train(bench_sub, common)
 
     rd = sub.add_parser("render", parents=[common], help="save what the camera sees as a PNG",
                         description="Reset the cell, optionally run the heuristic for a few steps, and save "
@@ -468,6 +472,9 @@ def _label_args(parser) -> None:
                         help="misaligned partners: smallest time shift in steps (default: 2)")
     parser.add_argument("--shift-max", type=positive_int, default=10,
                         help="misaligned partners: largest time shift in steps (default: 10)")
+    parser.add_argument("--min-distance-mm", type=float, default=0.0,
+                        help="misaligned partners: the partner's end effector at least this far away, redrawn "
+                             "otherwise (default: 0 = off; the released code used 60)")
 
 
 def main(argv: list[str] | None = None) -> int:

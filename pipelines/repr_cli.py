@@ -1,0 +1,213 @@
+"""`vt train-repr` and `vt eval-repr`: the self-supervised vision-and-touch representation.
+
+Wired into pipelines/cli.py with ``register(subparsers, common)``. Each command prints a short summary and
+returns a dict that the caller prints as the last JSON line with --json. Bad input (an unknown modality or
+fusion, a non-positive number, a dataset lacking a modality or label, a config that differs from the
+checkpoint being resumed, an output folder that holds a checkpoint already) raises ValueError before any
+training starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from typing import Any
+
+TRAIN_DESCRIPTION = """\
+Train the multimodal representation of Lee et al. (ICRA 2019) - RGB, depth, F/T and proprioception encoders
+fused into z, learned from optical flow, contact, alignment and end-effector prediction - on a vt dataset.
+
+Episodes are split into train / validation (--val-fraction, by episode, never by frame); inputs are
+normalized with train-split statistics. After each epoch DIR gets model.safetensors, optimizer.pt,
+checkpoint.json (config, normalization, code version, dataset reference and content hash, split, metrics),
+metrics.jsonl, loss_curves.png, flow_examples.png and README.md (the model card). --resume continues DIR up
+to --epochs with the same settings, exactly as if it had not stopped.
+
+Data parallel: --nproc N starts N CPU processes (gloo), or launch with
+  torchrun --nproc-per-node N -m pipelines.cli train-repr ...
+(gloo on CPU, nccl with --device cuda); the global batch is --batch-size either way.
+
+examples:
+  vt train-repr --dataset peg-mixed@v1 --out runs/repr-v1 --epochs 20
+  vt train-repr --dataset peg-mixed@v1 --out runs/vision-only --modalities rgb,depth --fusion concat"""
+
+EVAL_DESCRIPTION = """\
+Evaluate a trained representation on held-out frames: the checkpoint's validation episodes when DATASET is
+the one it was trained on (same content hash), else every episode of DATASET. Prints flow endpoint error
+next to the zero-flow baseline, contact-next accuracy and F1 next to the majority baseline, alignment
+accuracy on aligned and misaligned pairs, and end-effector error; writes them to MODEL/eval.json (and the
+model card) unless --no-write.
+
+example:
+  vt eval-repr --model runs/repr-v1 --dataset peg-mixed@v1 --json"""
+
+
+def _modalities(text: str) -> tuple[str, ...]:
+    from vtmodels.model import MODALITIES
+
+    parts = tuple(p.strip() for p in str(text).split(",") if p.strip())
+    if not parts:
+        raise ValueError(f"--modalities: give a comma-separated list of {', '.join(MODALITIES)}")
+    unknown = [p for p in parts if p not in MODALITIES]
+    if unknown:
+        raise ValueError(f"--modalities: unknown {', '.join(unknown)}; choose from {', '.join(MODALITIES)}")
+    return parts
+
+
+def _positive(kind):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a {kind.__name__} > 0, got {text!r}") from None
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"expected a {kind.__name__} > 0, got {text}")
+        return value
+
+    return parse
+
+
+def _rank() -> int:
+    return int(os.environ.get("RANK", "0"))
+
+
+def cmd_train_repr(args) -> dict[str, Any]:
+    from vtmodels.model import FUSIONS, ModelConfig
+    from vtmodels.train import TrainConfig, dataset_image_size, init_distributed_from_env, train, \
+        train_multiprocess
+
+    if args.fusion not in FUSIONS:
+        raise ValueError(f"--fusion: unknown {args.fusion!r}; choose from {', '.join(FUSIONS)}")
+    if _rank() > 0:  # torchrun: only rank 0 talks
+        args.quiet, args.json = True, False
+    image_size = args.image_size or dataset_image_size(args.dataset)
+    model = ModelConfig(modalities=_modalities(args.modalities), fusion=args.fusion, z_dim=args.z_dim,
+                        image_size=image_size)
+    config = TrainConfig(model=model, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         val_fraction=args.val_fraction, block_episodes=args.block_episodes,
+                         num_workers=args.num_workers)
+    kwargs = dict(resume=args.resume, progress=not args.quiet, cache_mb=args.cache_mb, device=args.device)
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        if args.nproc > 1:
+            raise ValueError("--nproc cannot be combined with torchrun (it already started the processes)")
+        init_distributed_from_env(args.device)
+        result = train(args.dataset, args.out, config, **kwargs)
+    else:
+        result = train_multiprocess(args.dataset, args.out, config, args.nproc, **kwargs)
+    metrics = result["metrics"] or {}
+    shown = ", ".join(f"{k} {metrics[k]:.4f}" for k in ("train_total", "val_total") if k in metrics)
+    if not args.quiet or _rank() == 0:
+        print(f"trained {result['epochs_completed']}/{config.epochs} epochs on {result['dataset']['path']} "
+              f"({result['dataset']['immutable_id']}): {shown or 'no metrics'}")
+        print(f"checkpoint in {result['out_dir']}")
+    return {"command": "train-repr", "out": result["out_dir"], "epochs_completed": result["epochs_completed"],
+            "metrics": metrics, "files": result["files"], "dataset": args.dataset,
+            "dataset_path": result["dataset"]["path"], "immutable_id": result["dataset"]["immutable_id"],
+            "split": result["split"], "image_size": image_size, "world_size": result.get("world_size", 1)}
+
+
+def cmd_eval_repr(args) -> dict[str, Any]:
+    from vtmodels.evaluate import evaluate, write_eval
+
+    result = evaluate(args.model, args.dataset, batch_size=args.batch_size, progress=not args.quiet,
+                      max_frames=args.max_frames)
+    print(f"{result['frames']} frames of {result['dataset']} ({result['episodes']})")
+    if "flow_epe_px" in result:
+        print(f"flow EPE        {result['flow_epe_px']:.3f} px   zero-flow {result['flow_zero_epe_px']:.3f} px  "
+              f"(ratio {result['flow_epe_ratio']:.2f})")
+    print(f"contact-next    accuracy {result['contact_accuracy']:.3f}  F1 {result['contact_f1']:.3f}   "
+          f"majority {result['contact_majority_accuracy']:.3f} / F1 {result['contact_majority_f1']:.3f}")
+    if "align_accuracy" in result:
+        print(f"alignment       accuracy {result['align_accuracy']:.3f}  (aligned "
+              f"{result['align_accuracy_aligned']:.3f}, misaligned {result['align_accuracy_misaligned']:.3f})")
+    print(f"end effector    {result['ee_error_mm']:.2f} mm   no-motion {result['ee_no_motion_error_mm']:.2f} mm")
+    if not args.no_write:
+        result["written"] = str(write_eval(args.model, result))
+    result["command"] = "eval-repr"
+    return result
+
+
+def register(subparsers, common: argparse.ArgumentParser) -> None:
+    """Add the `train-repr` and `eval-repr` subcommands to the `vt` parser."""
+    from vtmodels.model import FUSIONS, MODALITIES
+
+    p = subparsers.add_parser("train-repr", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
+                              description=TRAIN_DESCRIPTION, help="train the self-supervised multimodal representation")
+    p.add_argument("--dataset", required=True, metavar="REF",
+                   help="a vt dataset directory or NAME@VERSION in the local store (`vt pull` Hub datasets first)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder for the checkpoint and metrics")
+    p.add_argument("--modalities", default=",".join(MODALITIES),
+                   help=f"comma-separated subset of {','.join(MODALITIES)} (default: all)")
+    p.add_argument("--fusion", default="poe", help=f"one of {', '.join(FUSIONS)} (default: poe)")
+    p.add_argument("--epochs", type=_positive(int), default=20, help="epochs in all, also when resuming (default: 20)")
+    p.add_argument("--batch-size", type=_positive(int), default=64, help="global batch (default: 64)")
+    p.add_argument("--image-size", type=_positive(int), default=None,
+                   help="model input pixels; images are resized when the dataset's differ (default: the dataset's)")
+    p.add_argument("--lr", type=_positive(float), default=1e-4, help="Adam learning rate (default: 1e-4)")
+    p.add_argument("--z-dim", type=_positive(int), default=128, help="representation size (default: 128)")
+    p.add_argument("--val-fraction", type=float, default=0.2, help="episodes held out (default: 0.2)")
+    p.add_argument("--block-episodes", type=_positive(int), default=16,
+                   help="episodes shuffled together into batches (default: 16)")
+    p.add_argument("--seed", type=int, default=1234, help="default: 1234")
+    p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
+    p.add_argument("--nproc", type=_positive(int), default=1, help="data-parallel CPU processes (default: 1)")
+    p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default: cpu)")
+    p.add_argument("--num-workers", type=int, default=0,
+                   help="DataLoader processes per rank (default: 0 = a loader thread; right for few cores)")
+    p.add_argument("--cache-mb", type=_positive(float), default=None,
+                   help="decoded episodes kept in memory per process (default: half the available memory)")
+    p.set_defaults(func=cmd_train_repr)
+
+    e = subparsers.add_parser("eval-repr", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
+                              description=EVAL_DESCRIPTION, help="evaluate a representation on held-out frames")
+    e.add_argument("--model", required=True, metavar="DIR", help="a checkpoint folder written by train-repr")
+    e.add_argument("--dataset", required=True, metavar="REF", help="a vt dataset directory or NAME@VERSION")
+    e.add_argument("--batch-size", type=_positive(int), default=64)
+    e.add_argument("--max-frames", type=_positive(int), default=None, help="evaluate at most this many frames")
+    e.add_argument("--no-write", action="store_true", help="do not write MODEL/eval.json")
+    e.set_defaults(func=cmd_eval_repr)
+
+
+def cmd_bench_train(args) -> dict[str, Any]:
+    import sys
+
+    from vtmodels.bench import bench_train
+
+    quiet = getattr(args, "quiet", False)
+    result = bench_train(args.dataset, batch_size=args.batch_size, image_size=args.image_size, steps=args.steps,
+                         repeats=args.repeats, episodes=args.episodes, max_steps=args.max_steps,
+                         progress=None if quiet else (lambda m: print(m, file=sys.stderr)))
+    m, lo = result["model"], result["loader"]
+    sps = m["samples_per_s"]
+    print(f"full model, batch {m['batch_size']}, {m['image_size']} px, {m['threads']} threads, "
+          f"{m['parameters']:,} parameters (medians of {m['repeats']} x {m['steps']} steps):")
+    print(f"  PyTorch default (NCHW)   {sps['default_nchw']:7.1f} samples/s")
+    print(f"  vt (channels_last)       {sps['vt_channels_last']:7.1f} samples/s  "
+          f"({m['speedup_vs_default']:.2f}x default, {m['vs_reference']:.2f}x the released model's "
+          f"{m['reference_samples_per_s']:.0f})")
+    ls = lo["samples_per_s"]
+    print(f"training with vt's loader on {lo['dataset']} ({lo['frames']} frames, {lo['image_size']} px, "
+          f"batch {lo['batch_size']}):")
+    print(f"  batches held in memory   {ls['memory']:7.1f} samples/s")
+    print(f"  vt loader (cached)       {ls['loader']:7.1f} samples/s  ({lo['loader_over_memory']:.3f} of memory, "
+          f"{lo['slowdown_percent']:+.1f} % slower)")
+    print(f"  vt loader (cold cache)   {lo['cold_loader_samples_per_s']:7.1f} samples/s  (first epoch: decoding)")
+    return result
+
+
+def add_bench_train(bench_subparsers, common: argparse.ArgumentParser) -> None:
+    b = bench_subparsers.add_parser(
+        "train", parents=[common], help="representation-training samples/s: model layout and loader vs memory",
+        description="Training samples/s of the full model at --batch-size and --image-size in PyTorch's default "
+                    "layout and in vt's (channels_last), next to the released model's 76 samples/s; and "
+                    "training with vt's loader against the same batches held in memory. Without --dataset a "
+                    "temporary dataset is collected. Runs alternate; medians are reported.")
+    b.add_argument("--dataset", default=None, metavar="REF", help="a vt dataset directory or NAME@VERSION")
+    b.add_argument("--batch-size", type=_positive(int), default=64)
+    b.add_argument("--image-size", type=_positive(int), default=128)
+    b.add_argument("--steps", type=_positive(int), default=8, help="training steps per run (default: 8)")
+    b.add_argument("--repeats", type=_positive(int), default=3, help="alternating runs per variant (default: 3)")
+    b.add_argument("--episodes", type=_positive(int), default=6, help="temporary dataset: episodes (default: 6)")
+    b.add_argument("--max-steps", type=_positive(int), default=120,
+                   help="temporary dataset: steps per episode (default: 120)")
+    b.set_defaults(func=cmd_bench_train)
