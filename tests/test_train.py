@@ -394,3 +394,15 @@ def test_schema_mismatch_and_unknown_reference(straight, dataset, tmp_path, monk
                  ["eval-repr", "--model", str(tmp_path / "no-model"), "--dataset", str(dataset)]):
         assert main(argv + ["--quiet"]) == 2
     assert not (tmp_path / "r").exists()
+
+
+def test_motion_mask_by_hand():
+    """The mask head learns where the scene moves: valid and |flow| > MOTION_PX; static or invalid: 0."""
+    from vtmodels.losses import MOTION_PX, motion_mask
+
+    flow = torch.zeros(1, 2, 2, 2)
+    flow[0, :, 0, 0] = torch.tensor([0.3, -0.4])  # moves 0.5 px
+    flow[0, :, 0, 1] = torch.tensor([MOTION_PX / 2, 0.0])  # below the threshold
+    flow[0, :, 1, 0] = torch.tensor([2.0, 0.0])  # moves but invalid
+    valid = torch.tensor([[[[1.0, 1.0], [0.0, 1.0]]]])
+    assert motion_mask(flow, valid).tolist() == [[[[1.0, 0.0], [0.0, 0.0]]]]

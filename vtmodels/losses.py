@@ -12,7 +12,10 @@ Terms (each already multiplied by its weight from the config):
 
 * ``flow``: endpoint error ||flow_pred - flow||_2 averaged over pixels with flow_mask == 1
   (the released code averaged over all pixels); 0 when a batch has no valid pixel;
-* ``flow_mask``: BCE of the mask logit against flow_mask, mean over all pixels;
+* ``flow_mask``: BCE of the mask logit against the *motion* mask - valid (flow_mask == 1) and moving
+  (|flow| > MOTION_PX) - mean over all pixels. The decoder multiplies its flow by sigmoid(mask), so a
+  mask that learns where the scene moves zeroes the static background exactly; trained against the
+  validity mask instead (nearly every pixel is valid) the gate stays open and static pixels get noise;
 * ``contact``: BCE of the contact logit;
 * ``align``: BCE of the aligned pair's logit against 1 (all rows);
 * ``misalign``: BCE of the misaligned pair's logit against 0, mean over rows with has_partner
@@ -48,6 +51,13 @@ def flow_endpoint_error(pred: torch.Tensor, target: torch.Tensor, mask: torch.Te
 
 
 DENOMINATORS = ("rows", "flow_pixels", "pixels", "partner_rows")
+MOTION_PX = 1e-3  # a valid pixel whose flow is longer than this (pixels) moves
+
+
+def motion_mask(flow: torch.Tensor, flow_mask: torch.Tensor) -> torch.Tensor:
+    """(B, 1, H, W) 1.0 where the flow is valid and longer than MOTION_PX, else 0.0."""
+    moving = torch.linalg.vector_norm(flow, dim=1, keepdim=True) > MOTION_PX
+    return (moving & (flow_mask > 0.5)).to(flow.dtype)
 
 
 def loss_denominators(batch: dict, config: ModelConfig) -> dict[str, torch.Tensor]:
@@ -91,7 +101,8 @@ def compute_losses(outputs: dict, batch: dict, config: ModelConfig,
         epe = torch.linalg.vector_norm(outputs["flow"] - _target(batch, "flow"), dim=1, keepdim=True)
         terms["flow"] = config.flow_weight * (epe * flow_mask).sum() / per("flow_pixels")
         terms["flow_mask"] = config.flow_mask_weight * F.binary_cross_entropy_with_logits(
-            outputs["flow_mask_logit"], flow_mask, reduction="sum") / per("pixels")
+            outputs["flow_mask_logit"], motion_mask(_target(batch, "flow"), flow_mask).to(flow_mask.dtype),
+            reduction="sum") / per("pixels")
     contact_logit = outputs["contact_logit"]
     terms["contact"] = config.contact_weight * F.binary_cross_entropy_with_logits(
         contact_logit, _target(batch, "contact_next").to(dtype).reshape(contact_logit.shape), reduction="sum"
