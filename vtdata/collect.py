@@ -201,8 +201,11 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
         # histograms on every frame, where the per-episode path samples frames for stats; it
         # costs 4.4 instead of 6.2 ms of CPU a frame. x265's ultrafast preset (still lossless)
         # takes 4 ms a frame less than its default for a 1.8x larger depth video.
+        # x265 logs through its own stderr, not libav's: log-level=error keeps the terminal readable.
         rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast"),
-        depth_encoder=DepthEncoderConfig(preset="ultrafast"), streaming_encoding=False, image_writer_threads=2,
+        depth_encoder=DepthEncoderConfig(preset="ultrafast",
+                                         extra_options={"x265-params": "lossless=1:log-level=error"}),
+        streaming_encoding=False, image_writer_threads=2,
     )
     task = schema.task_sentence(summary["peg"])
     n = summary["frames"]
@@ -257,6 +260,9 @@ def _quiet_encoders() -> None:
         import av
 
         av.logging.set_level(av.logging.ERROR)
+        # lerobot's encoder restores libav's native logger (level INFO) after every video, which then
+        # prints libx264's statistics: keep ours.
+        av.logging.restore_default_callback = lambda: None
     except Exception:  # logging is cosmetic
         pass
 
