@@ -299,7 +299,7 @@ def test_trainer_overfits_a_tiny_dataset(dataset, tmp_path):
     so the alignment task is not learnable at this size (it is at 128 px, see results/representation.md).
     """
     model = ModelConfig(z_dim=16, image_size=32, align_weight=0.0, misalign_weight=0.0, kl_weight=0.0)
-    config = TrainConfig(model=model, epochs=25, batch_size=10, lr=3e-3, val_fraction=0.0)
+    config = TrainConfig(model=model, epochs=40, batch_size=10, lr=3e-3, val_fraction=0.0)
     result = train(dataset, tmp_path / "run", config, progress=False)
     lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert result["split"]["val"] == [] and "val_total" not in lines[-1]

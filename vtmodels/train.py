@@ -41,7 +41,6 @@ module mapping a raw observation batch to z.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import io
 import json
 import math
@@ -60,6 +59,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from vtdata.files import atomic_write as _atomic_write
+from vtdata.files import rng_state as _rng_state
+from vtdata.files import set_rng_state as _set_rng_state
+from vtdata.files import sha256 as _sha256
 
 from .losses import compute_losses, loss_denominators
 from .model import ModelConfig, MultimodalModel
@@ -341,22 +345,8 @@ def prepare_batch(batch: dict, stats, config: ModelConfig, device: torch.device 
 
 
 # ---------------------------------------------------------------------------------------------- files
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
 
 
-def _sha256(data: bytes) -> str:
-    return "sha256:" + hashlib.sha256(data).hexdigest()
 
 
 def _weights_bytes(model: nn.Module) -> bytes:
@@ -384,22 +374,8 @@ def read_metadata(directory: str | os.PathLike) -> dict[str, Any]:
     return json.loads(path.read_text(encoding="utf-8"))
 
 
-def _rng_state() -> dict:
-    kind, keys, pos, has_gauss, cached = np.random.get_state()
-    version, mt, gauss = random.getstate()
-    return {"torch": torch.get_rng_state(),
-            "numpy": {"kind": kind, "keys": torch.from_numpy(keys.astype(np.int64)), "pos": int(pos),
-                      "has_gauss": int(has_gauss), "cached_gaussian": float(cached)},
-            "python": {"version": version, "state": torch.tensor(mt, dtype=torch.int64), "gauss": gauss}}
 
 
-def _set_rng_state(state: dict) -> None:
-    torch.set_rng_state(state["torch"])
-    n = state["numpy"]
-    np.random.set_state((n["kind"], n["keys"].numpy().astype(np.uint32), n["pos"], n["has_gauss"],
-                         n["cached_gaussian"]))
-    p = state["python"]
-    random.setstate((p["version"], tuple(int(x) for x in p["state"].tolist()), p["gauss"]))
 
 
 def _figure(width: float, height: float):
