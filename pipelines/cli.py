@@ -123,11 +123,39 @@ def make_scripted(name: str, env):
     return make_policy(name, env.config.max_displacement)
 
 
+def policy_spec(text: str) -> str:
+    """A scripted policy name or a policy directory written by `vt train-policy`."""
+    if text in POLICY_NAMES:
+        return text
+    from pathlib import Path
+
+    if Path(text).expanduser().is_dir():
+        return str(Path(text).expanduser())
+    raise argparse.ArgumentTypeError(f"invalid choice: {text!r} (choose from {', '.join(map(repr, POLICY_NAMES))}, "
+                                     f"or a policy directory written by `vt train-policy`)")
+
+
 def cmd_eval(args) -> dict:
     from vtdata.cell.env import CellConfig
-    from vtrl.evaluation import results_table, rollouts, summarize
+    from vtrl.evaluation import results_table, rollouts, run_episode, summarize, write_video
 
+    trained = None
+    if args.policy not in POLICY_NAMES:
+        from vtrl.policy import PolicyMismatchError, load_policy
+
+        try:
+            trained = load_policy(args.policy)
+        except PolicyMismatchError as exc:
+            raise UsageError(str(exc)) from None
+    if args.record is not None and not str(args.record).lower().endswith(".mp4"):
+        raise UsageError(f"--record must name an .mp4 file, got {args.record!r}")
+    pegs = args.peg or ([trained.config.peg] if trained is not None else ["square"])
     options: dict[str, Any] = {"clearance_mm": args.clearance_mm}
+    if trained is not None:  # the cell the policy was trained in, unless asked otherwise
+        options["image_size"] = trained.config.image_size if args.image_size is None else args.image_size
+        options["max_steps"] = trained.config.max_steps
+    elif args.image_size is not None:
+        options["image_size"] = args.image_size
     if args.max_steps is not None:
         options["max_steps"] = args.max_steps
     if args.occlude is not None:
@@ -135,14 +163,33 @@ def cmd_eval(args) -> dict:
     if args.push is not None:
         options["push_step"], force = args.push
         options["push_force"] = (0.0, force, 0.0)
-    for peg in args.peg:  # validate every option before any work starts
+    for peg in pegs:  # validate every option before any work starts
         try:
-            CellConfig(peg=peg, **options)
+            cell = CellConfig(peg=peg, **options)
         except ValueError as exc:
             raise UsageError(str(exc)) from None
+        if trained is not None:
+            try:
+                trained.check_cell(cell, cross_peg=args.cross_peg)
+            except ValueError as exc:
+                raise UsageError(str(exc)) from None
+    if trained is not None:  # the encoder's modalities and image size against the cell's observation
+        probe = make_cell(pegs[0], **options)
+        try:
+            trained.features.check(probe.observation_space, "the cell")
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+        finally:
+            probe.close()
+        from vtrl.policy import make_policy_runner
+
+        make_policy = functools.partial(make_policy_runner, str(trained.directory), cross_peg=args.cross_peg)
+    else:
+        make_policy = functools.partial(make_scripted, args.policy)
+    label = args.policy if trained is None else f"{trained.directory} (trained on {trained.config.peg})"
 
     counts = {"completed": 0, "inserted": 0, "touched": 0, "failed": 0}
-    bar = _progress(len(args.peg) * args.episodes, f"eval {args.policy}", not args.quiet)
+    bar = _progress(len(pegs) * args.episodes, f"eval {args.policy if trained is None else 'policy'}", not args.quiet)
     started = time.perf_counter()
 
     def tick(result):
@@ -150,17 +197,19 @@ def cmd_eval(args) -> dict:
         bar.set_postfix(counts, refresh=False)
         bar.update()
 
-    results = rollouts(functools.partial(make_cell, **options), functools.partial(make_scripted, args.policy),
-                       args.peg, args.episodes, args.seed, workers=args.workers, progress=tick)
+    results = rollouts(functools.partial(make_cell, **options), make_policy, pegs, args.episodes, args.seed,
+                       workers=args.workers, progress=tick)
     bar.close()
     elapsed = time.perf_counter() - started
-    by_peg = {peg: summarize(r for r in results if r.peg == peg) for peg in args.peg}
+    by_peg = {peg: summarize(r for r in results if r.peg == peg) for peg in pegs}
     overall = summarize(results)
-    print(f"policy {args.policy}, {args.episodes} episodes per peg, seed {args.seed}, "
+    if sum(overall[k] for k in counts) != overall["episodes"] or overall["episodes"] != len(pegs) * args.episodes:
+        raise RuntimeError(f"outcome counts {[overall[k] for k in counts]} do not add up to {overall['episodes']}")
+    print(f"policy {label}, {args.episodes} episodes per peg, seed {args.seed}, "
           f"clearance {args.clearance_mm:g} mm")
     print(results_table(by_peg))
     print(f"{len(results)} episodes, {sum(r.steps for r in results)} steps in {elapsed:.1f} s")
-    return {
+    result = {
         "command": "eval",
         "policy": args.policy,
         "seed": args.seed,
@@ -171,6 +220,25 @@ def cmd_eval(args) -> dict:
         "overall": overall,
         "seconds": round(elapsed, 2),
     }
+    if trained is not None:
+        result["trained"] = {"peg": trained.config.peg, "image_size": trained.config.image_size,
+                             "encoder": trained.meta["encoder"].get("source_path") or "privileged state",
+                             "encoder_weights_sha256": trained.meta["encoder"].get("weights_sha256"),
+                             "updates": trained.meta["progress"]["updates"],
+                             "episodes": trained.meta["progress"]["episodes"]}
+    if args.record is not None:  # episode 0 of the first peg again (same seed: the same episode), filmed
+        env = make_cell(pegs[0], **options)
+        try:
+            frames: list = []
+            episode = run_episode(env, make_policy(env), args.seed, 0, on_observation=lambda o: frames.append(o["rgb"]))
+        finally:
+            env.close()
+        video = write_video(args.record, frames)
+        video.update(peg=pegs[0], episode=0, outcome=episode.outcome, steps=episode.steps)
+        print(f"recorded episode 0 ({pegs[0]}, {episode.outcome}, {episode.steps} steps) to {args.record}: "
+              f"{video['frames']} frames {video['width']}x{video['height']} at {video['fps']} fps")
+        result["record"] = video
+    return result
 
 
 # --- vt collect / label / merge -----------------------------------------------------
@@ -354,9 +422,11 @@ def build_parser() -> argparse.ArgumentParser:
                         description="Run episodes of a policy and report, per peg, the paper's outcome counts "
                                     "(completed / inserted / touched / failed), the completion rate and the "
                                     "mean reward as %% of the maximum.")
-    ev.add_argument("--policy", choices=POLICY_NAMES, default="heuristic", help="scripted policy (default: heuristic)")
-    ev.add_argument("--peg", type=peg_list, default=["square"], help="peg shape, 'all', or a comma-separated list "
-                    f"of: {', '.join(PEG_SHAPES)} (default: square)")
+    ev.add_argument("--policy", type=policy_spec, default="heuristic", metavar="heuristic|random|DIR",
+                    help="scripted policy, or a policy directory from `vt train-policy` (deterministic actions; "
+                         "default: heuristic)")
+    ev.add_argument("--peg", type=peg_list, default=None, help="peg shape, 'all', or a comma-separated list "
+                    f"of: {', '.join(PEG_SHAPES)} (default: square; a trained policy: its own peg)")
     ev.add_argument("--episodes", type=positive_int, default=20, help="episodes per peg (default: 20)")
     ev.add_argument("--seed", type=non_negative_int, default=0, help="evaluation seed (default: 0)")
     ev.add_argument("--clearance-mm", type=positive_float, default=2.0,
@@ -367,6 +437,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--push", type=push_spec, default=None, metavar="STEP:FORCE_N",
                     help="push the arm sideways (+y, world) with FORCE_N newtons for 0.2 s from STEP")
     ev.add_argument("--workers", type=positive_int, default=1, help="worker processes (default: 1)")
+    ev.add_argument("--image-size", type=positive_int, default=None,
+                    help="camera pixels (default: a trained policy's, else 128); a trained policy needs its own")
+    ev.add_argument("--record", default=None, metavar="FILE.mp4",
+                    help="also save episode 0 of the first peg as a video of the camera's RGB frames")
+    ev.add_argument("--cross-peg", action="store_true",
+                    help="allow a trained policy on pegs other than the one it was trained on (transfer tests)")
     ev.set_defaults(func=cmd_eval)
 
     from vtdata.collect import COLLECT_POLICIES
@@ -422,6 +498,9 @@ def build_parser() -> argparse.ArgumentParser:
     datasets_cli.register(sub, common)
     inspect_cli.register(sub, common)
     repr_cli.register(sub, common)
+    from pipelines import run_cli
+
+    run_cli.register(sub, common)
 
     bench = sub.add_parser("bench", help="benchmarks that print figures measured side by side")
     bench_sub = bench.add_subparsers(dest="target", metavar="TARGET", required=True, parser_class=_Parser)
@@ -449,6 +528,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     load_cli.add_bench_load(bench_sub, common)
     repr_cli.add_bench_train(bench_sub, common)
+    from pipelines import policy_cli
+
+    policy_cli.register(sub, common, bench_sub)
 
     rd = sub.add_parser("render", parents=[common], help="save what the camera sees as a PNG",
                         description="Reset the cell, optionally run the heuristic for a few steps, and save "

@@ -5,6 +5,11 @@ A trained model is the output directory of ``vtmodels.train.train`` (``vt train-
 binary files), ``model.safetensors``, ``optimizer.pt``, ``metrics.jsonl``, ``loss_curves.png`` and
 optionally ``flow_examples.png``, ``eval.json`` and ``README.md`` (the model card).
 
+A trained *policy* (``vt train-policy --out DIR``, :mod:`vtrl.policy`) is carried the same way: its
+checkpoint.json says ``"kind": "policy"`` and has ``policy_config`` instead of ``model_config``; its
+``files`` list model.safetensors (the policy network), trpo.zip, train_state.pt and the copied encoder
+(encoder/...), all checked like a representation's. Its README.md (the card) is written by training.
+
 The store keeps model versions beside the datasets, with the same guarantees (immutable versions, copy to
 a temporary folder + fsync + rename, manifest written last, one lock per name, content hash)::
 
@@ -39,6 +44,7 @@ WEIGHTS_FILE = "model.safetensors"
 CARD_FILE = "README.md"
 EVAL_FILE = "eval.json"
 MODEL_MARKERS = (CHECKPOINT_FILE, WEIGHTS_FILE)
+POLICY_KIND = "policy"  # checkpoint.json["kind"] of a policy directory (vtrl.policy); else a representation
 
 _FIX = ("re-copy the complete training output directory (each epoch's save writes the binary files and then "
         "checkpoint.json, which records their sha256), or continue the run with `vt train-repr --out DIR "
@@ -144,7 +150,11 @@ def check_model_dir(path: str | os.PathLike) -> dict[str, Any]:
         recorded = (meta.get("files") or {}).get(WEIGHTS_FILE) if isinstance(meta.get("files"), dict) else None
         raise NotAModelError(f"{root}: {WEIGHTS_FILE} is missing"
                              + (f" ({CHECKPOINT_FILE} records {recorded})" if recorded else "") + f"; {_FIX}")
-    if not isinstance(meta.get("model_config"), dict):
+    if meta.get("kind") == POLICY_KIND:  # a policy (`vt train-policy`): policy_config instead of model_config
+        if not isinstance(meta.get("policy_config"), dict):
+            raise NotAModelError(f"{root}: {CHECKPOINT_FILE} of a policy has no \"policy_config\" object; "
+                                 f"re-copy the complete `vt train-policy` output directory")
+    elif not isinstance(meta.get("model_config"), dict):
         raise NotAModelError(f"{root}: {CHECKPOINT_FILE} has no \"model_config\" object; {_FIX}")
     verify_model_files(root, meta)
     return meta
@@ -152,6 +162,8 @@ def check_model_dir(path: str | os.PathLike) -> dict[str, Any]:
 
 def model_summary(meta: dict[str, Any]) -> dict[str, Any]:
     """The figures of a checkpoint.json that manifests, CLI results and listings show."""
+    if meta.get("kind") == POLICY_KIND:
+        return policy_summary(meta)
     model = meta.get("model_config") or {}
     dataset = meta.get("dataset") or {}
     split = meta.get("split") or {}
@@ -168,6 +180,33 @@ def model_summary(meta: dict[str, Any]) -> dict[str, Any]:
         "train_episodes": len(split.get("train") or []),
         "val_episodes": len(split.get("val") or []),
         "weights_sha256": files.get(WEIGHTS_FILE),
+        "metrics": meta.get("metrics"),
+    }
+
+
+def policy_summary(meta: dict[str, Any]) -> dict[str, Any]:
+    """model_summary's figures for a policy directory (``"kind": "policy"``, written by vtrl.policy): the
+    encoder's modalities / z / image size and dataset, plus the peg and the training progress."""
+    encoder = meta.get("encoder") or {}
+    model = encoder.get("model_config") or {}
+    progress = meta.get("progress") or {}
+    files = meta.get("files") or {}
+    privileged = encoder.get("kind") == "privileged"
+    return {
+        "model_kind": POLICY_KIND,  # not "kind": manifests and push results use that for "model"
+        "format_version": meta.get("format_version"),
+        "epoch": progress.get("updates"),
+        "modalities": ["privileged-state"] if privileged else list(model.get("modalities") or []),
+        "fusion": "none" if privileged else model.get("fusion"),
+        "z_dim": (meta.get("observation") or {}).get("dim") if privileged else model.get("z_dim"),
+        "image_size": meta.get("image_size"),
+        "dataset_reference": encoder.get("dataset_reference"),
+        "dataset_immutable_id": encoder.get("dataset_immutable_id"),
+        "train_episodes": progress.get("episodes"),
+        "val_episodes": 0,
+        "weights_sha256": files.get(WEIGHTS_FILE),
+        "encoder_weights_sha256": encoder.get("weights_sha256"),
+        "peg": meta.get("peg"),
         "metrics": meta.get("metrics"),
     }
 

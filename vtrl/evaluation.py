@@ -30,14 +30,21 @@ class EpisodeResult:
     sim_fault: str
 
 
-def run_episode(env, policy, seed: int, episode: int) -> EpisodeResult:
-    """Roll out one episode of `policy` (reset(rng, info), act(obs, info)) in the unwrapped cell."""
+def run_episode(env, policy, seed: int, episode: int,
+                on_observation: Callable[[dict], None] | None = None) -> EpisodeResult:
+    """Roll out one episode of `policy` (reset(rng, info), act(obs, info)) in the unwrapped cell.
+
+    `on_observation(obs)`, if given, sees every observation (the reset one, then one per step)."""
     env_seed, rng = episode_seeds(seed, episode)
     obs, info = env.reset(seed=env_seed)
+    if on_observation is not None:
+        on_observation(obs)
     policy.reset(rng, info)
     steps = 0
     while True:
         obs, _, terminated, truncated, info = env.step(policy.act(obs, info))
+        if on_observation is not None:
+            on_observation(obs)
         steps += 1
         if terminated or truncated:
             break
@@ -114,3 +121,27 @@ def results_table(by_peg: dict[str, dict]) -> str:
 
 def as_dicts(results: list[EpisodeResult]) -> list[dict]:
     return [asdict(r) for r in results]
+
+
+def write_video(path, frames: list, fps: int = 20, min_size: int = 256) -> dict:
+    """Write RGB frames ((H, W, 3) uint8) as an .mp4 (OpenCV, mp4v); small frames are enlarged (nearest) to
+    at least `min_size` px. ValueError when the file cannot be written."""
+    import cv2
+
+    if not frames:
+        raise ValueError("no frames to record")
+    h, w = frames[0].shape[:2]
+    scale = max(1, -(-min_size // max(h, w)))
+    size = (w * scale, h * scale)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
+    if not writer.isOpened():
+        raise ValueError(f"could not open {path} for writing a video (does its folder exist?)")
+    try:
+        for frame in frames:
+            image = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR)
+            if scale > 1:
+                image = cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
+            writer.write(image)
+    finally:
+        writer.release()
+    return {"path": str(path), "frames": len(frames), "width": size[0], "height": size[1], "fps": fps}

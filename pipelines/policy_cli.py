@@ -1,0 +1,180 @@
+"""`vt train-policy` and `vt bench policy`: TRPO policies on a frozen representation.
+
+Wired into pipelines/cli.py with ``register(subparsers, common, bench_subparsers)``. `vt eval --policy DIR`
+(pipelines/cli.py) evaluates what train-policy writes. Bad input (an unknown peg, a non-positive number, an
+image size other than the encoder's, an encoder whose modalities the cell lacks, an output folder that
+holds a policy already, a resume with other settings) raises ValueError before any training starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+TRAIN_DESCRIPTION = """\
+Train a TRPO policy (sb3-contrib, MLP 128-128) for peg insertion on top of a frozen representation: each
+observation (RGB-D, F/T, proprioception) is encoded by the encoder into z once per step, and the policy
+maps z to a tip displacement. --encoder none trains on the privileged low-dimensional state instead (the
+peg tip in the hole frame and other simulator ground truth: the upper-bound baseline).
+
+Training runs whole TRPO updates (--steps-per-update env steps each) until --episodes episodes have
+finished. DIR gets, after every update: model.safetensors (policy network), trpo.zip (to resume),
+train_state.pt, encoder/ (a copy of the encoder), episodes.jsonl, eval.jsonl (periodic deterministic and
+stochastic evaluation), training_curve.png, checkpoint.json (config, the encoder's identity: path, sha256
+of its weights, its dataset's immutable id; peg, image size, seed, code version; sha256 of the files) and
+README.md (the model card). `vt push DIR NAME@VERSION` publishes it; `vt eval --policy DIR` evaluates it.
+--resume continues DIR from its last update (the episodes running at the stop are restarted).
+
+examples:
+  vt train-policy --encoder runs/repr-v2 --peg square --episodes 400 --out runs/policy-square
+  vt train-policy --encoder none --peg square --episodes 400 --out runs/policy-privileged --image-size 32"""
+
+BENCH_DESCRIPTION = """\
+Steps/s of the whole TRPO loop (rollout with the frozen encoder and the policy, plus the update) next to
+the bare env's steps/s (same cell and image size, random actions, same VecEnv kind and --envs), measured
+alternately in one run after a warm-up; medians of --repeats runs and their ratio (target >= 0.75)."""
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
+    return value
+
+
+def _float(text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+
+
+def _image_size(encoder, given: int | None) -> int:
+    from vtrl.policy import resolve_encoder
+
+    enc_dir, _ = resolve_encoder(encoder)
+    if enc_dir is None:
+        return given or 32
+    from vtdata.model_store import read_checkpoint
+
+    size = int((read_checkpoint(enc_dir).get("model_config") or {}).get("image_size") or 0)
+    if given is not None and given != size:
+        raise ValueError(f"--image-size {given} differs from the encoder's {size} px (the encoder would see images "
+                         f"it was not trained on): use --image-size {size} or leave it out")
+    return size
+
+
+def cmd_train_policy(args) -> dict[str, Any]:
+    from vtrl.policy import PolicyConfig, train_policy
+
+    image_size = _image_size(args.encoder, args.image_size)
+    config = PolicyConfig(
+        peg=args.peg, episodes=args.episodes, seed=args.seed, envs=args.envs, max_steps=args.max_steps,
+        image_size=image_size, clearance_mm=args.clearance_mm, steps_per_update=args.steps_per_update,
+        batch_size=args.batch_size, target_kl=args.target_kl, learning_rate=args.critic_lr,
+        log_std_init=args.log_std_init, reward_scale=args.reward_scale, eval_every=args.eval_every,
+        eval_episodes=args.eval_episodes, threads=args.threads, device=args.device)
+    result = train_policy(args.encoder, args.out, config, resume=args.resume, progress=not args.quiet)
+    m = result["metrics"] or {}
+    print(f"trained {result['updates']} TRPO updates, {result['episodes']} episodes, {result['timesteps']} steps "
+          f"({m.get('steps_per_s', 0):.0f} steps/s in the last update); recent reward "
+          f"{m.get('recent_reward_percent') or 0:.1f}% of max, completion {m.get('recent_completion_rate') or 0:.2f}")
+    ev = result.get("last_eval")
+    if ev:
+        d, s = ev["deterministic"], ev["stochastic"]
+        print(f"eval after {ev['episodes']} episodes: deterministic completion {d['completion_rate']:.2f}, reward "
+              f"{d['reward_percent_mean']:.1f}%; stochastic completion {s['completion_rate']:.2f}, reward "
+              f"{s['reward_percent_mean']:.1f}%")
+    print(f"policy in {result['out_dir']}")
+    return {"command": "train-policy", "out": result["out_dir"], "updates": result["updates"],
+            "episodes": result["episodes"], "timesteps": result["timesteps"], "metrics": m,
+            "last_eval": ev, "encoder": result["encoder"], "peg": args.peg, "image_size": image_size,
+            "seed": args.seed, "files": result["files"], "seconds": result["seconds"]}
+
+
+def cmd_bench_policy(args) -> dict[str, Any]:
+    from vtrl.bench import bench_policy
+
+    result = bench_policy(args.encoder, peg=args.peg, image_size=args.image_size, envs=args.envs, steps=args.steps,
+                          repeats=args.repeats, seed=args.seed, max_steps=args.max_steps, threads=args.threads)
+    what = "privileged state" if result["encoder"] is None else f"frozen encoder {result['encoder']}"
+    print(f"bare env    {result['env_steps_per_s']:8.1f} steps/s  ({args.peg}, {result['image_size']} px, "
+          f"{args.envs} env{'s' if args.envs > 1 else ''}, random actions)")
+    print(f"TRPO loop   {result['trpo_steps_per_s']:8.1f} steps/s  ({what}; rollout "
+          f"{result['rollout_steps_per_s']:.1f} steps/s, update {result['update_seconds']:.2f} s per "
+          f"{result['steps_per_run']} steps; features {result['features_ms_per_obs']:.2f} ms/obs)")
+    print(f"TRPO loop / bare env: {result['ratio']:.3f} (target >= {result['target_ratio']})")
+    result["command"] = "bench policy"
+    return result
+
+
+def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None) -> None:
+    """Add `train-policy` (and, given the bench subparsers, `bench policy`) to the `vt` parser."""
+    from vtdata.cell.shapes import PEG_SHAPES
+
+    def peg(text: str) -> str:
+        if text not in PEG_SHAPES:
+            raise argparse.ArgumentTypeError(f"unknown peg {text!r}; choose from: {', '.join(PEG_SHAPES)}")
+        return text
+
+    p = subparsers.add_parser("train-policy", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
+                              description=TRAIN_DESCRIPTION, help="train a TRPO policy on a frozen representation")
+    p.add_argument("--encoder", required=True, metavar="MODEL|none",
+                   help="representation checkpoint directory (`vt train-repr --out`), NAME@VERSION of the local "
+                        "model store, or none (privileged state)")
+    p.add_argument("--peg", type=peg, default="square", help=f"one of {', '.join(PEG_SHAPES)} (default: square)")
+    p.add_argument("--episodes", type=_positive_int, required=True,
+                   help="training episodes (whole updates run until at least this many finished)")
+    p.add_argument("--seed", type=_non_negative_int, default=0, help="seed (default: 0)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--envs", type=_positive_int, default=1,
+                   help="parallel environments (>1: subprocesses, each with its own encoder copy; default: 1)")
+    p.add_argument("--max-steps", type=_positive_int, default=500, help="episode time limit, 20 Hz steps (default: 500)")
+    p.add_argument("--image-size", type=_positive_int, default=None,
+                   help="cell image pixels (default: the encoder's; must equal it; none: 32)")
+    p.add_argument("--clearance-mm", type=_float, default=2.0, help="hole clearance (default: 2.0)")
+    p.add_argument("--steps-per-update", type=_positive_int, default=2048, help="env steps per TRPO update (default: 2048)")
+    p.add_argument("--batch-size", type=_positive_int, default=128, help="critic minibatch (default: 128)")
+    p.add_argument("--target-kl", type=_float, default=0.01, help="TRPO trust region (default: 0.01)")
+    p.add_argument("--critic-lr", type=_float, default=1e-3, help="critic Adam learning rate (default: 1e-3)")
+    p.add_argument("--log-std-init", type=_float, default=-0.5,
+                   help="initial log std of the Gaussian policy, actions in [-1, 1] (default: -0.5)")
+    p.add_argument("--reward-scale", type=_float, default=0.1,
+                   help="reward multiplier for learning only (reported figures unscaled; default: 0.1)")
+    p.add_argument("--eval-every", type=_non_negative_int, default=0,
+                   help="evaluate every this many training episodes (default 0: a tenth of --episodes)")
+    p.add_argument("--eval-episodes", type=_non_negative_int, default=5,
+                   help="episodes per evaluation, deterministic and stochastic each (default: 5; 0: none)")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: 1)")
+    p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
+    p.add_argument("--resume", action="store_true", help="continue the policy in --out")
+    p.set_defaults(func=cmd_train_policy)
+
+    if bench_subparsers is None:
+        return
+    b = bench_subparsers.add_parser("policy", parents=[common], description=BENCH_DESCRIPTION,
+                                    help="TRPO loop steps/s with the frozen encoder vs the bare env")
+    b.add_argument("--encoder", default="none", metavar="MODEL|none",
+                   help="representation checkpoint directory or NAME@VERSION, or none (default: none)")
+    b.add_argument("--peg", type=peg, default="square")
+    b.add_argument("--image-size", type=_positive_int, default=None, help="default: the encoder's (none: 128)")
+    b.add_argument("--envs", type=_positive_int, default=1, help="environments on each side (default: 1)")
+    b.add_argument("--steps", type=_positive_int, default=1024, help="env steps per timed run (default: 1024)")
+    b.add_argument("--repeats", type=_positive_int, default=3, help="timed runs of each side (default: 3)")
+    b.add_argument("--max-steps", type=_positive_int, default=500)
+    b.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: 1)")
+    b.add_argument("--seed", type=_non_negative_int, default=0)
+    b.set_defaults(func=cmd_bench_policy)

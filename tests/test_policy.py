@@ -1,0 +1,357 @@
+"""TRPO policies on a frozen representation: the observation wrappers, training, checkpoints, resume,
+`vt train-policy`, `vt eval --policy DIR` (with --record), `vt bench policy`, and `vt push` / `vt pull` of a
+policy directory. Everything at 32 px with a tiny encoder (z 16, one epoch on 4 short episodes) and tiny
+TRPO budgets (8-step episodes, 16-step updates)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+from pipelines.cli import main
+from test_hub import hub  # noqa: F401  (fixture: loopback Hub + network guard + isolated HF caches)
+from vtdata.cell.env import PegInsertionEnv
+from vtdata.model_store import check_model_dir, file_sha256
+from vtrl.encoded_env import PRIVILEGED_DIM, EncodedObservation, EncoderMismatchError, PrivilegedState
+from vtrl.policy import PolicyConfig, PolicyExistsError, load_policy, read_policy_metadata, train_policy
+
+
+def _last_json(out: str) -> dict:
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _tiny(**kw) -> PolicyConfig:
+    base = dict(peg="square", episodes=3, seed=0, max_steps=8, image_size=32, steps_per_update=16, batch_size=8,
+                eval_episodes=1, eval_every=2)
+    base.update(kw)
+    return PolicyConfig(**base)
+
+
+def _params(module) -> dict[str, torch.Tensor]:
+    return {k: v.detach().clone() for k, v in module.state_dict().items()}
+
+
+@pytest.fixture(scope="module")
+def encoder_dir(tmp_path_factory):
+    from vtdata.collect import CollectConfig, collect
+    from vtdata.labels import AlignmentParams
+    from vtmodels.model import ModelConfig
+    from vtmodels.train import TrainConfig, train
+
+    root = tmp_path_factory.mktemp("policy")
+    collect(CollectConfig(policy="mixed", pegs=("square",), episodes=4, seed=0, max_steps=15, image_size=32,
+                          alignment=AlignmentParams(seed=0)), root / "ds", workers=1)
+    train(root / "ds", root / "enc", TrainConfig(model=ModelConfig(z_dim=16, image_size=32), epochs=1, batch_size=8),
+          progress=False)
+    return root / "enc"
+
+
+@pytest.fixture(scope="module")
+def trained(encoder_dir, tmp_path_factory):
+    """A tiny policy, the live model's deterministic actions at the last update, and the encoder's weights
+    before training."""
+    from vtmodels.train import FrozenEncoder
+    from vtrl.policy import PolicyRunner
+
+    before = _params(FrozenEncoder(encoder_dir))
+    sha_before = file_sha256(encoder_dir / "model.safetensors")
+    out = tmp_path_factory.mktemp("trained") / "policy"
+    probe = np.random.default_rng(7).standard_normal((5, 16)).astype(np.float32)
+    live = {}
+
+    def on_update(row, model):
+        live["rows"] = live.get("rows", []) + [row]
+        runner = PolicyRunner(model.policy, None, 0.01, deterministic=True)
+        live["actions"] = np.stack([runner.action(x) for x in probe])
+        live["predict"] = model.policy.predict(probe, deterministic=True)[0]
+
+    result = train_policy(encoder_dir, out, _tiny(), progress=False, on_update=on_update)
+    return {"out": out, "result": result, "live": live, "probe": probe, "before": before, "sha_before": sha_before}
+
+
+# ------------------------------------------------------------------------------------------------ wrappers
+def test_encoded_observation_matches_the_encoder(encoder_dir):
+    from vtmodels.train import FrozenEncoder
+
+    env = EncodedObservation(PegInsertionEnv(image_size=32), encoder_dir)
+    assert env.observation_space == gym.spaces.Box(-np.inf, np.inf, (16,), np.float32)
+    z, info = env.reset(seed=3)
+    assert z.shape == (16,) and z.dtype == np.float32 and np.all(np.isfinite(z))
+    assert env.observation_space.contains(z)
+    z2, *_ = env.step(np.zeros(3))
+    raw = env.unwrapped._last_obs
+    encoder = FrozenEncoder(encoder_dir)
+    expected = encoder({"rgb": torch.from_numpy(raw["rgb"]).permute(2, 0, 1).float()[None] / 255.0,
+                        "depth": torch.from_numpy(raw["depth"]).permute(2, 0, 1)[None],
+                        "ft": torch.from_numpy(raw["ft"])[None], "proprio": torch.from_numpy(raw["proprio"])[None]})
+    np.testing.assert_allclose(z2, expected[0].numpy(), rtol=1e-5, atol=1e-6)
+    assert not any(p.requires_grad for p in env.encoder.parameters()) and not env.encoder.training
+    env.close()
+
+
+def test_privileged_state_is_the_documented_vector():
+    env = PrivilegedState(PegInsertionEnv(image_size=32))
+    assert env.observation_space.shape == (PRIVILEGED_DIM,) == (25,)
+    x, info = env.reset(seed=1)
+    np.testing.assert_allclose(x[:3], info["peg_pos_in_hole"] * 20.0, rtol=1e-5)
+    x, _, _, _, info = env.step(np.array([0.0, 0.0, -0.01]))
+    np.testing.assert_allclose(x[3:6], (info["goal_pos"] - env.unwrapped._last_obs["proprio"][:3]) * 100.0,
+                               rtol=1e-4, atol=1e-5)
+    env.close()
+
+
+class _DropDepth(gym.ObservationWrapper):
+    def __init__(self, env):
+        super().__init__(env)
+        self.observation_space = gym.spaces.Dict({k: v for k, v in env.observation_space.spaces.items()
+                                                  if k != "depth"})
+
+    def observation(self, obs):
+        return {k: v for k, v in obs.items() if k != "depth"}
+
+
+def test_wrapper_rejects_a_missing_modality_and_another_image_size(encoder_dir):
+    with pytest.raises(EncoderMismatchError, match=r"64 px images but the encoder was trained on 32 px.*image_size=32"):
+        EncodedObservation(PegInsertionEnv(image_size=64), encoder_dir)
+    with pytest.raises(EncoderMismatchError, match=r"modality 'depth'.*--modalities"):
+        EncodedObservation(_DropDepth(PegInsertionEnv(image_size=32)), encoder_dir)
+
+
+# ------------------------------------------------------------------------------------------------ training
+def test_encoder_weights_are_unchanged_by_policy_training(trained, encoder_dir):
+    from vtmodels.train import FrozenEncoder
+
+    after_source = _params(FrozenEncoder(encoder_dir))
+    after_copy = _params(FrozenEncoder(trained["out"] / "encoder"))
+    for k, v in trained["before"].items():
+        assert torch.equal(v, after_source[k]) and torch.equal(v, after_copy[k]), k
+    assert file_sha256(encoder_dir / "model.safetensors") == trained["sha_before"]
+    assert file_sha256(trained["out"] / "encoder" / "model.safetensors") == trained["sha_before"]
+
+
+def test_encoder_stays_frozen_inside_a_trpo_update(encoder_dir):
+    """The wrapper's in-memory encoder, used by a real TRPO update, keeps every parameter bit for bit."""
+    from sb3_contrib import TRPO
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    wrapped = EncodedObservation(PegInsertionEnv(image_size=32, max_steps=8), encoder_dir)
+    before = _params(wrapped.encoder)
+    venv = DummyVecEnv([lambda: gym.wrappers.RescaleAction(wrapped, np.full(3, -1.0, np.float32),
+                                                           np.full(3, 1.0, np.float32))])
+    model = TRPO("MlpPolicy", venv, n_steps=16, batch_size=8, seed=0, device="cpu")
+    policy_before = _params(model.policy)
+    model.learn(16)
+    assert any(not torch.equal(policy_before[k], v) for k, v in _params(model.policy).items())  # it trained
+    for k, v in _params(wrapped.encoder).items():
+        assert torch.equal(before[k], v), k
+    venv.close()
+
+
+def test_checkpoint_files_metadata_and_logs(trained, encoder_dir):
+    out, result = trained["out"], trained["result"]
+    for name in ("checkpoint.json", "model.safetensors", "trpo.zip", "train_state.pt", "episodes.jsonl",
+                 "eval.jsonl", "training_curve.png", "README.md", "encoder/checkpoint.json",
+                 "encoder/model.safetensors"):
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
+    meta = read_policy_metadata(out)
+    enc_meta = json.loads((encoder_dir / "checkpoint.json").read_text())
+    assert meta["kind"] == "policy" and meta["peg"] == "square" and meta["image_size"] == 32 and meta["seed"] == 0
+    assert meta["encoder"]["weights_sha256"] == file_sha256(encoder_dir / "model.safetensors")
+    assert meta["encoder"]["checkpoint_sha256"] == file_sha256(encoder_dir / "checkpoint.json")
+    assert meta["encoder"]["dataset_immutable_id"] == enc_meta["dataset"]["immutable_id"]
+    assert meta["encoder"]["source_path"] == str(encoder_dir.resolve())
+    assert meta["code_version"]["package"]
+    assert check_model_dir(out)["kind"] == "policy"  # what vt push / vt pull check
+    episodes = [json.loads(x) for x in (out / "episodes.jsonl").read_text().splitlines()]
+    assert len(episodes) == meta["progress"]["episodes"] == result["episodes"] >= 3
+    assert all(e["steps"] == 8 and e["outcome"] in ("completed", "inserted", "touched", "failed") for e in episodes)
+    evals = [json.loads(x) for x in (out / "eval.jsonl").read_text().splitlines()]
+    assert evals and evals[-1]["episodes"] == len(episodes)
+    for mode in ("deterministic", "stochastic"):
+        s = evals[-1][mode]
+        assert s["episodes"] == 1 and sum(s[k] for k in ("completed", "inserted", "touched", "failed")) == 1
+    assert meta["progress"]["updates"] == len(trained["live"]["rows"]) == result["updates"]
+    assert meta["progress"]["timesteps"] == 16 * result["updates"]
+    assert cv2.imread(str(out / "training_curve.png")) is not None
+    assert "TRPO" in (out / "README.md").read_text() and meta["encoder"]["weights_sha256"] in (out / "README.md").read_text()
+
+
+def test_reloaded_policy_gives_identical_deterministic_actions(trained):
+    from vtrl.policy import PolicyRunner
+
+    live = trained["live"]["actions"]
+    for _ in range(2):
+        loaded = load_policy(trained["out"])
+        runner = PolicyRunner(loaded.policy, loaded.features, 0.01, deterministic=True)
+        actions = np.stack([runner.action(x) for x in trained["probe"]])
+        np.testing.assert_array_equal(actions, live)
+        np.testing.assert_array_equal(loaded.policy.predict(trained["probe"], deterministic=True)[0],
+                                      trained["live"]["predict"])
+    from safetensors.torch import load_file
+
+    weights = load_file(str(trained["out"] / "model.safetensors"))
+    for k, v in loaded.policy.state_dict().items():
+        assert torch.equal(weights[k], v), k
+    # the same through the cell: two runs of one episode give the same actions
+    env = PegInsertionEnv(image_size=32, max_steps=8)
+    runs = []
+    for _ in range(2):
+        obs, info = env.reset(seed=5)
+        r = loaded.runner(env)
+        r.reset(np.random.default_rng(0), info)
+        acts = []
+        for _ in range(3):
+            a = r.act(obs, info)
+            acts.append(a)
+            obs, _, _, _, info = env.step(a)
+        runs.append(np.stack(acts))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    assert np.all(np.abs(runs[0]) <= 0.01 + 1e-12)
+    env.close()
+
+
+def test_same_seed_gives_the_same_policy(trained, encoder_dir, tmp_path):
+    again = tmp_path / "again"
+    train_policy(encoder_dir, again, _tiny(), progress=False)
+    a, b = read_policy_metadata(trained["out"]), read_policy_metadata(again)
+    assert a["files"]["model.safetensors"] == b["files"]["model.safetensors"]
+    assert (again / "episodes.jsonl").read_text() == (trained["out"] / "episodes.jsonl").read_text()
+
+
+def test_resume_continues_and_refuses_other_settings(encoder_dir, tmp_path):
+    out = tmp_path / "policy"
+    first = train_policy(encoder_dir, out, _tiny(episodes=2), progress=False)
+    episodes_first = (out / "episodes.jsonl").read_text().splitlines()
+    with pytest.raises(PolicyExistsError, match="--resume"):
+        train_policy(encoder_dir, out, _tiny(episodes=2), progress=False)
+    with pytest.raises(ValueError, match="seed"):
+        train_policy(encoder_dir, out, _tiny(episodes=6, seed=1), resume=True, progress=False)
+    with pytest.raises(ValueError, match="encoder"):
+        train_policy(None, out, _tiny(episodes=6), resume=True, progress=False)
+    loaded_weights = _params(load_policy(out).policy)
+    seen = []
+    resumed = train_policy(encoder_dir, out, _tiny(episodes=6), resume=True, progress=False,
+                           on_update=lambda row, model: seen.append(row["update"]))
+    assert seen[0] == first["updates"] + 1 and resumed["updates"] == seen[-1]
+    assert resumed["episodes"] >= 6 and resumed["timesteps"] == 16 * resumed["updates"]
+    assert (out / "episodes.jsonl").read_text().splitlines()[:len(episodes_first)] == episodes_first
+    assert any(not torch.equal(loaded_weights[k], v) for k, v in _params(load_policy(out).policy).items())
+    # resuming a finished run with the same budget does nothing
+    again = train_policy(encoder_dir, out, _tiny(episodes=6), resume=True, progress=False)
+    assert again["updates"] == resumed["updates"]
+    # a damaged file is detected
+    (out / "trpo.zip").write_bytes(b"broken")
+    with pytest.raises(RuntimeError, match="trpo.zip"):
+        load_policy(out)
+
+
+def test_two_envs_in_subprocesses(encoder_dir, tmp_path):
+    result = train_policy(encoder_dir, tmp_path / "p2", _tiny(envs=2, episodes=2, eval_episodes=0), progress=False)
+    meta = read_policy_metadata(tmp_path / "p2")
+    assert result["episodes"] >= 2 and meta["progress"]["timesteps"] == 16 * result["updates"]
+    envs = {json.loads(x)["env"] for x in (tmp_path / "p2" / "episodes.jsonl").read_text().splitlines()}
+    assert envs == {0, 1}
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def test_eval_policy_dir_counts_add_up_and_records(trained, tmp_path, capsys):
+    video = tmp_path / "episode.mp4"
+    assert main(["eval", "--policy", str(trained["out"]), "--episodes", "3", "--seed", "2", "--record", str(video),
+                 "--json", "--quiet"]) == 0
+    result = _last_json(capsys.readouterr().out)
+    s = result["pegs"]["square"]
+    assert sum(s[k] for k in ("completed", "inserted", "touched", "failed")) == s["episodes"] == 3
+    assert result["options"]["image_size"] == 32 and result["options"]["max_steps"] == 8
+    assert result["trained"]["encoder_weights_sha256"].startswith("sha256:")
+    cap = cv2.VideoCapture(str(video))
+    frames = 0
+    while cap.read()[0]:
+        frames += 1
+    assert frames == result["record"]["frames"] == result["record"]["steps"] + 1 == 9
+    # the same deterministic policy and seed give the same results
+    assert main(["eval", "--policy", str(trained["out"]), "--episodes", "3", "--seed", "2", "--json", "--quiet"]) == 0
+    assert _last_json(capsys.readouterr().out)["pegs"] == result["pegs"]
+
+
+@pytest.mark.parametrize("extra, message", [
+    (["--peg", "round"], "trained on the 'square' peg, the cell has 'round': evaluate with --peg square"),
+    (["--image-size", "64"], "trained with 32 px images, the cell renders 64 px: use --image-size 32"),
+    (["--record", "x.gif"], "--record must name an .mp4 file"),
+])
+def test_eval_policy_bad_input_exits_2(trained, capsys, extra, message):
+    assert main(["eval", "--policy", str(trained["out"]), "--episodes", "1", "--json", "--quiet", *extra]) == 2
+    captured = capsys.readouterr()
+    assert message in captured.err and message in _last_json(captured.out)["error"]
+
+
+def test_eval_rejects_a_representation_dir(encoder_dir, capsys):
+    assert main(["eval", "--policy", str(encoder_dir), "--episodes", "1", "--json", "--quiet"]) == 2
+    assert "is a representation checkpoint" in capsys.readouterr().err
+
+
+def test_train_policy_cli_privileged_and_bad_input(encoder_dir, tmp_path, capsys):
+    out = tmp_path / "priv"
+    argv = ["train-policy", "--encoder", "none", "--episodes", "2", "--max-steps", "8", "--steps-per-update", "16",
+            "--batch-size", "8", "--eval-episodes", "1", "--out", str(out), "--json", "--quiet"]
+    assert main(argv) == 0
+    result = _last_json(capsys.readouterr().out)
+    assert result["episodes"] >= 2 and result["encoder"]["kind"] == "privileged" and result["image_size"] == 32
+    assert read_policy_metadata(out)["observation"]["dim"] == 25
+    assert main(argv) == 2  # exists, no --resume
+    assert "--resume" in capsys.readouterr().err
+    assert main(["train-policy", "--encoder", str(encoder_dir), "--episodes", "1", "--image-size", "64",
+                 "--out", str(tmp_path / "x"), "--json", "--quiet"]) == 2
+    assert "--image-size 64 differs from the encoder's 32 px" in capsys.readouterr().err
+    assert main(["train-policy", "--encoder", str(tmp_path / "nothing"), "--episodes", "1",
+                 "--out", str(tmp_path / "y"), "--json", "--quiet"]) == 2
+    assert "neither a representation checkpoint directory" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
+    # the privileged policy evaluates at its own image size and peg
+    assert main(["eval", "--policy", str(out), "--episodes", "2", "--json", "--quiet"]) == 0
+    s = _last_json(capsys.readouterr().out)["overall"]
+    assert sum(s[k] for k in ("completed", "inserted", "touched", "failed")) == 2
+
+
+def test_bench_policy_reports_both_rates_and_ratio(encoder_dir, capsys):
+    assert main(["bench", "policy", "--encoder", str(encoder_dir), "--steps", "32", "--repeats", "1",
+                 "--max-steps", "10", "--json", "--quiet"]) == 0
+    out = capsys.readouterr().out
+    result = _last_json(out)
+    assert result["env_steps_per_s"] > 0 and result["trpo_steps_per_s"] > 0
+    assert result["ratio"] == pytest.approx(result["trpo_steps_per_s"] / result["env_steps_per_s"])
+    assert result["image_size"] == 32 and result["features_ms_per_obs"] > 0
+    assert "TRPO loop / bare env" in out
+
+
+def test_push_and_pull_a_policy_through_the_local_store(trained, tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("VT_HOME", str(tmp_path / "home"))
+    assert main(["push", str(trained["out"]), "peg-policy@v1", "--json", "--quiet"]) == 0
+    pushed = _last_json(capsys.readouterr().out)
+    assert pushed["kind"] == "model"
+    assert main(["pull", "peg-policy@v1", "--to", str(tmp_path / "copy"), "--json", "--quiet"]) == 0
+    capsys.readouterr()
+    copy = tmp_path / "copy"
+    assert read_policy_metadata(copy)["files"] == read_policy_metadata(trained["out"])["files"]
+    assert main(["eval", "--policy", str(copy), "--episodes", "1", "--json", "--quiet"]) == 0
+    assert _last_json(capsys.readouterr().out)["overall"]["episodes"] == 1
+
+
+def test_push_and_pull_a_policy_through_the_hub(trained, hub, tmp_path, capsys):  # noqa: F811 (loopback Hub)
+    assert main(["push", str(trained["out"]), "hf:me/peg-policy@v1", "--json", "--quiet"]) == 0
+    capsys.readouterr()
+    assert main(["pull", "hf:me/peg-policy@v1", "--kind", "model", "--to", str(tmp_path / "hub-copy"), "--json",
+                 "--quiet"]) == 0
+    capsys.readouterr()
+    copy = tmp_path / "hub-copy"
+    assert (copy / "encoder" / "model.safetensors").is_file()
+    assert (copy / "README.md").read_text() == (trained["out"] / "README.md").read_text()
+    loaded = load_policy(copy)
+    np.testing.assert_array_equal(
+        loaded.policy.predict(trained["probe"], deterministic=True)[0], trained["live"]["predict"])

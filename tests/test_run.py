@@ -1,0 +1,310 @@
+"""`vt run` / `vt lineage`: spec validation, plans (what reruns after which change), failures, resume, lineage.
+
+One tiny pipeline (3 episodes x 12 steps at 32 px, a 2-epoch representation with z = 16, a 2-update TRPO
+policy and 2 evaluation episodes) is run once
+through a failure, a kill in the middle of training and the resumed rerun; the plan tests are dry runs
+against its work directory.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import pytest
+
+from pipelines import lineage, run as runner, stages
+from pipelines.run import compute_plan, load_spec, run_pipeline, spec_from_dict
+from pipelines.stages import SpecError
+
+TINY = {
+    "name": "tiny",
+    "description": "a tiny end-to-end pipeline",
+    "stages": [
+        {"name": "collect", "config": {"policy": "mixed", "pegs": ["square", "round"], "episodes": 3, "seed": 0,
+                                       "max_steps": 12, "image_size": 32}, "runtime": {"workers": 1}},
+        {"name": "label", "config": {"contact": {"on_force": 2.5}}},
+        {"name": "validate", "config": {"stock_load": False, "max_pairs": 8}},
+        {"name": "push"},
+        {"name": "train-repr", "config": {"epochs": 2, "batch_size": 8, "val_fraction": 0.34,
+                                          "model": {"image_size": 32, "z_dim": 16}}},
+        {"name": "eval-repr", "config": {"batch_size": 16}},
+        {"name": "train-policy", "config": {"peg": "square", "episodes": 2, "max_steps": 10, "steps_per_update": 16,
+                                            "batch_size": 8, "eval_episodes": 1}},
+        {"name": "eval", "config": {"episodes": 2}},
+    ],
+}
+POLICY = ("train-policy", "eval")
+UPSTREAM = ("collect", "label", "validate", "push")
+
+
+def tiny(*overrides: str):
+    return spec_from_dict(json.loads(json.dumps(TINY)), path="tiny.yaml", overrides=overrides)
+
+
+def actions(spec, workdir, **kw) -> dict[str, str]:
+    return {p.stage.name: p.action for p in compute_plan(spec, workdir, **kw)}
+
+
+# --- spec validation ------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("edit, overrides, expected", [
+    (lambda s: s["stages"].append({"name": "trian-repr"}), (),
+     "trian-repr: unknown stage kind 'trian-repr' (did you mean 'train-repr'?)"),
+    (lambda s: s["stages"][0]["config"].update(episode=3), (), "collect.config.episode: unknown field"),
+    (lambda s: s["stages"][4]["config"]["model"].update(zdim=8), (),
+     "train-repr.config.model.zdim: unknown field of ModelConfig (did you mean 'z_dim'?)"),
+    (lambda s: s["stages"][0]["config"].update(episodes=0), (), "collect.config.episodes: episodes must be"),
+    (lambda s: s["stages"][0]["config"].update(episodes="ten"), (),
+     "collect.config.episodes: expected a whole number, got 'ten'"),
+    (lambda s: s["stages"][0]["config"].update(pegs=["square", "hex"]), (), "collect.config.pegs: unknown peg 'hex'"),
+    (lambda s: None, ("train-repr.model.z_dim=0",), "train-repr.config.model.z_dim: z_dim must be a positive int"),
+    (lambda s: None, ("train-repr.lr=fast",), "train-repr.config.lr: expected a number, got 'fast'"),
+    (lambda s: None, ("label.alignment.min_shift=12",), "label.config.alignment.min_shift: need 1 <= min_shift"),
+    (lambda s: None, ("label.contact.off_force=5",), "label.config.contact.off_force: off_force must be < on_force"),
+    (lambda s: None, ("train-repr.runtime.device=tpu",), "train-repr.runtime.device: device must be"),
+    (lambda s: None, ("collect.runtime.worker=2",), "collect.runtime.worker: unknown field of CollectRuntime"),
+    (lambda s: None, ("trainrepr.epochs=2",), "no stage 'trainrepr' (did you mean 'train-repr'?)"),
+    (lambda s: None, ("collect.seed",), "expected STAGE.FIELD=VALUE"),
+    (lambda s: s["stages"][5].update(inputs={"model": "collect"}), (),
+     "eval-repr.inputs.model: stage 'collect' makes a dataset, eval-repr needs a model"),
+    (lambda s: s["stages"][5].update(inputs={"modle": "train-repr"}), (), "eval-repr.inputs.modle: eval-repr has no input"),
+    (lambda s: s["stages"][1].update(confg={}), (), "label: unknown key 'confg' (did you mean 'config'?)"),
+    (lambda s: s.update(stage=[]), (), "unknown key 'stage' (did you mean 'stages'?)"),
+    (lambda s: s["stages"].append({"name": "push"}), (), "two stages are named 'push'"),
+    (lambda s: s["stages"].insert(0, {"name": "train-repr"}), (),
+     "train-repr.inputs.dataset: train-repr needs a dataset and no earlier stage makes one"),
+])
+def test_spec_errors_name_the_field(edit, overrides, expected):
+    data = json.loads(json.dumps(TINY))
+    edit(data)
+    with pytest.raises(SpecError) as info:
+        spec_from_dict(data, path="tiny.yaml", overrides=overrides)
+    assert expected in str(info.value)
+
+
+def test_a_stage_whose_code_is_missing_is_refused_only_when_used(monkeypatch):
+    class Later(stages._NotYet):
+        kind = "later"
+        module = "vtrl.no_such_module_yet"
+        inputs = {"model": "model"}
+        output = "policy"
+
+    monkeypatch.setitem(stages.REGISTRY, "later", Later)
+    tiny()  # not used: fine
+    data = json.loads(json.dumps(TINY))
+    data["stages"].append({"name": "later"})
+    with pytest.raises(SpecError, match="'later' is not available yet: its code .vtrl.no_such_module_yet. is not"):
+        spec_from_dict(data)
+
+
+def test_set_values_are_yaml_and_floats_fingerprint_like_ints(tmp_path):
+    spec = tiny("collect.pegs=[round]", "collect.heuristic_share=1", "train-repr.model.modalities=rgb,ft",
+                "train-repr.lr=3e-4")
+    assert spec.stage("train-repr").config.lr == 3e-4  # PyYAML reads 3e-4 as text
+    assert spec.stage("collect").config.pegs == ("round",)
+    assert spec.stage("train-repr").config.model.modalities == ("rgb", "ft")
+    a = runner.fingerprint_payload(tiny("collect.heuristic_share=1").stage("collect"), {})
+    b = runner.fingerprint_payload(tiny("collect.heuristic_share=1.0").stage("collect"), {})
+    assert runner.fingerprint(a) == runner.fingerprint(b)
+    # how, not what: runtime options and num_workers are not fingerprinted
+    c = runner.fingerprint_payload(tiny("collect.runtime.workers=2").stage("collect"), {})
+    assert runner.fingerprint(c) == runner.fingerprint(runner.fingerprint_payload(tiny().stage("collect"), {}))
+    d = runner.fingerprint_payload(tiny("train-repr.num_workers=2").stage("train-repr"), {"dataset": "x"})
+    e = runner.fingerprint_payload(tiny().stage("train-repr"), {"dataset": "x"})
+    assert runner.fingerprint(d) == runner.fingerprint(e)
+
+
+def test_shipped_specs_validate():
+    for name in ("quickstart", "paper", "ablation-modalities"):
+        spec = load_spec(name)
+        assert spec.name == name and spec.stages
+    ablation = load_spec("ablation-modalities")
+    assert [ablation.stage(s).config.model.modalities for s in ("repr-all", "repr-vision", "repr-haptic")] == \
+        [("rgb", "depth", "ft", "proprio"), ("rgb", "depth"), ("ft", "proprio")]
+    assert ablation.stage("repr-vision").config.epochs == ablation.stage("repr-all").config.epochs
+
+
+# --- a run through a failure, a kill and the resumed rerun ---------------------------------------------------------
+@dataclasses.dataclass
+class Story:
+    workdir: Path
+    failed: dict
+    interrupted_plan: dict
+    resumed: dict
+    again: dict
+    hashes_before: dict
+    hashes_after: dict
+    cli_exit: int
+
+
+def _hashes(workdir: Path) -> dict[str, str]:
+    from vtdata.store import content_hash
+
+    out = {}
+    for name in ("collect", "label"):
+        manifest = runner.latest_manifest(workdir, name)
+        out[name] = content_hash(manifest["output"]["path"])
+    push = runner.latest_manifest(workdir, "push")
+    out["push"] = content_hash(push["output"]["path"])
+    return out
+
+
+@pytest.fixture(scope="module")
+def story(tmp_path_factory):
+    import vtmodels.train as vt_train
+
+    root = tmp_path_factory.mktemp("run")
+    mp = pytest.MonkeyPatch()
+    mp.setenv("VT_HOME", str(root / "home"))
+    mp.chdir(root)
+    workdir = root / "runs" / "tiny"
+    real_train = vt_train.train
+    try:
+        def boom(*args, **kwargs):
+            raise RuntimeError("boom: the trainer failed")
+
+        mp.setattr(vt_train, "train", boom)
+        failed = run_pipeline(tiny(), progress=False, echo=lambda *_: None)
+        hashes_before = _hashes(workdir)
+
+        (root / "tiny.yaml").write_text(json.dumps(TINY))
+        from pipelines.cli import main
+
+        cli_exit = main(["run", "tiny.yaml", "--quiet"])  # fails again, through the CLI
+
+        def killed_after_one_epoch(dataset, out_dir, config, **kwargs):
+            real_train(dataset, out_dir, dataclasses.replace(config, epochs=1), **kwargs)
+            raise KeyboardInterrupt
+
+        mp.setattr(vt_train, "train", killed_after_one_epoch)
+        with pytest.raises(KeyboardInterrupt):
+            run_pipeline(tiny(), progress=False, echo=lambda *_: None)
+        interrupted_plan = {p.stage.name: (p.action, p.reason) for p in compute_plan(tiny(), workdir)}
+        interrupted_plan["status"] = json.loads((workdir / "run.json").read_text())["status"]
+
+        mp.setattr(vt_train, "train", real_train)
+        resumed = run_pipeline(tiny(), progress=False, echo=lambda *_: None)
+        again = run_pipeline(tiny(), progress=False, echo=lambda *_: None)
+        yield Story(workdir, failed, interrupted_plan, resumed, again, hashes_before, _hashes(workdir), cli_exit)
+    finally:
+        mp.undo()
+
+
+def test_a_failed_stage_stops_the_run_and_keeps_earlier_outputs(story):
+    failed = story.failed
+    assert failed["status"] == "failed" and failed["failed_stage"] == "train-repr"
+    assert "boom: the trainer failed" in failed["error"]
+    status = {s["stage"]: s["status"] for s in failed["stages"]}
+    assert status == {"collect": "ran", "label": "ran", "validate": "ran", "push": "ran", "train-repr": "failed"}
+    assert story.cli_exit == 1
+    for name in UPSTREAM:  # the rerun after the failure skipped them, and their outputs are unchanged
+        assert story.resumed["stages"][UPSTREAM.index(name)]["status"] == "skipped"
+    assert story.hashes_after == story.hashes_before
+
+
+def test_a_killed_training_stage_resumes_its_checkpoint(story):
+    plan = story.interrupted_plan
+    assert plan["status"] == "interrupted"
+    assert plan["train-repr"][0] == "resume" and "checkpoint at epoch 1/2" in plan["train-repr"][1]
+    assert all(plan[name][0] == "skip" for name in UPSTREAM)
+    train = next(s for s in story.resumed["stages"] if s["stage"] == "train-repr")
+    assert train["status"] == "ran"
+    assert train["figures"]["resumed_from_epoch"] == 1 and train["figures"]["epochs"] == 2
+    model = Path(train["output"]["path"])
+    assert len((model / "metrics.jsonl").read_text().splitlines()) == 2
+    assert story.resumed["status"] == "ok"
+
+
+def test_a_second_run_skips_every_stage(story):
+    assert story.again["status"] == "ok"
+    assert [s["status"] for s in story.again["stages"]] == ["skipped"] * 8
+    assert actions(tiny(), story.workdir) == {s["name"]: "skip" for s in TINY["stages"]}
+
+
+@pytest.mark.parametrize("override, reruns", [
+    ("collect.seed=1", ("collect", "label", "validate", "push", "train-repr", "eval-repr", *POLICY)),
+    ("label.contact.on_force=3", ("label", "validate", "push", "train-repr", "eval-repr", *POLICY)),
+    ("validate.max_pairs=4", ("validate", "push", "train-repr", "eval-repr", *POLICY)),
+    ("push.version=v1", ("push", "train-repr", "eval-repr", *POLICY)),
+    ("train-repr.epochs=3", ("train-repr", "eval-repr", *POLICY)),
+    ("train-repr.model.z_dim=8", ("train-repr", "eval-repr", *POLICY)),
+    ("eval-repr.batch_size=4", ("eval-repr",)),
+    ("train-policy.episodes=3", POLICY),
+    ("eval.seed=5", ("eval",)),
+    ("collect.runtime.workers=2", ()),
+    ("train-repr.runtime.device=auto", ()),
+    ("train-policy.threads=2", ()),
+])
+def test_plan_reruns_the_changed_stage_and_everything_after_it(story, override, reruns):
+    plan = compute_plan(tiny(override), story.workdir)
+    assert {p.stage.name for p in plan if p.action == "run"} == set(reruns)
+    assert {p.stage.name for p in plan if p.action == "skip"} == {s["name"] for s in TINY["stages"]} - set(reruns)
+    if reruns:
+        first = next(p for p in plan if p.action == "run")
+        assert first.reason.startswith("config changed: ")
+
+
+def test_only_and_from_use_the_outputs_before_them(story):
+    assert actions(tiny("train-repr.epochs=3"), story.workdir, from_="train-repr") == {
+        "collect": "keep", "label": "keep", "validate": "keep", "push": "keep", "train-repr": "run",
+        "eval-repr": "run", "train-policy": "run", "eval": "run"}
+    assert actions(tiny(), story.workdir, only="eval-repr")["eval-repr"] == "skip"
+    with pytest.raises(SpecError, match="needs the model made by 'train-repr', which is not up to date"):
+        compute_plan(tiny("train-repr.epochs=3"), story.workdir, only="eval-repr")
+    with pytest.raises(SpecError, match="no stage 'evl-repr'"):
+        compute_plan(tiny(), story.workdir, only="evl-repr")
+    before = sorted(p.name for p in (story.workdir / "stages" / "collect").iterdir())
+    dry = run_pipeline(tiny("collect.seed=1"), story.workdir, dry_run=True, echo=lambda *_: None)
+    assert dry["status"] == "dry-run" and [p["action"] for p in dry["plan"]] == ["run"] * 8
+    assert sorted(p.name for p in (story.workdir / "stages" / "collect").iterdir()) == before  # nothing written
+
+
+def test_manifests_and_lineage_name_the_dataset_version_and_seed(story, capsys):
+    push = runner.latest_manifest(story.workdir, "push")
+    ref = push["output"]["ref"]
+    assert ref == f"tiny@fp-{push['fingerprint'][:12]}"
+    evaluation = runner.latest_manifest(story.workdir, "eval-repr")
+    for key in ("stage", "config", "inputs", "output", "code_version", "finished", "figures"):
+        assert key in evaluation
+    assert evaluation["inputs"]["dataset"]["artifact"]["ref"] == ref
+
+    node = lineage.trace(str(story.workdir))  # the final artifact: the policy's evaluation
+    assert node["stage"] == "eval" and node["inputs"]["policy"]["stage"] == "train-policy"
+    assert node["inputs"]["policy"]["inputs"]["model"]["stage"] == "train-repr"
+    facts = lineage.summarize(node)
+    assert facts["datasets"] == [{"ref": ref, "id": push["output"]["id"]}]
+    assert [c["config"]["seed"] for c in facts["collections"]] == [0]
+
+    from pipelines.cli import main
+
+    assert main(["lineage", ref]) == 0  # from the store reference, through the lineage index
+    text = capsys.readouterr().out
+    assert f"dataset version: {ref}" in text and "collection: seed 0, policy mixed" in text
+    model = Path(runner.latest_manifest(story.workdir, "train-repr")["output"]["path"])
+    assert lineage.trace(str(model))["stage"] == "train-repr"
+
+
+def test_report_and_summary(story):
+    report = Path(story.again["report"])
+    text = report.read_text()
+    assert "| train-repr | train-repr | skipped |" in text and "## Lineage of the final artifact" in text
+    images = [line[line.index("(") + 1:-1] for line in text.splitlines() if line.startswith("![")]
+    for picture in ("loss_curves.png", "frames.png", "training_curve.png"):
+        assert any(i.endswith(picture) for i in images), picture
+    assert all((report.parent / i).is_file() for i in images)
+    summary = runner.format_summary(story.resumed)
+    assert "vt run tiny: ok, 4 ran, 4 skipped" in summary and "flow_epe_px" in summary
+
+
+def test_more_epochs_continue_the_shorter_training(story, tmp_path):
+    import shutil
+
+    workdir = tmp_path / "copy"
+    shutil.copytree(story.workdir, workdir)  # leave the shared work directory as it is
+    record = run_pipeline(tiny("train-repr.epochs=3"), workdir, only="train-repr", progress=False,
+                          echo=lambda *_: None)
+    train = record["stages"][0]
+    assert record["status"] == "ok" and train["status"] == "ran"
+    assert train["figures"]["resumed_from_epoch"] == 2 and train["figures"]["epochs"] == 3
+    assert len((Path(train["output"]["path"]) / "metrics.jsonl").read_text().splitlines()) == 3

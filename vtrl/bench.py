@@ -1,0 +1,152 @@
+"""`vt bench policy`: the whole TRPO loop on the frozen encoder next to the bare env, side by side.
+
+Both sides are built once (start-up is not timed) with the same number of environments in the same kind of
+VecEnv, then timed alternately, ``repeats`` times each, after one untimed warm-up run each:
+
+* bare env: the raw cell (dict observation, images rendered) stepped with random actions, no encoder, no
+  policy - ``steps`` env steps;
+* TRPO loop: one TRPO update of ``steps`` env steps (``n_steps = steps / envs``): rollout with the frozen
+  encoder (or the privileged state) and the policy, then the update (policy step with conjugate gradient
+  and line search, critic epochs).
+
+Reported: medians of steps/s of each side, their ratio (TRPO loop / bare env), and the TRPO loop's split
+into rollout steps/s and seconds per update, plus the encoder's own ms per observation (timed separately).
+"""
+
+from __future__ import annotations
+
+import vtdata  # noqa: F401  (MUJOCO_GL before mujoco) - keep first
+
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+
+
+def _time_bare(venv, actions: np.ndarray, steps: int) -> float:
+    n = venv.num_envs
+    started = time.perf_counter()
+    done = 0
+    i = 0
+    while done < steps:
+        venv.step(actions[i % len(actions)])
+        done += n
+        i += 1
+    return done / (time.perf_counter() - started)
+
+
+def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = None, envs: int = 1,
+                 steps: int = 512, repeats: int = 3, seed: int = 0, max_steps: int = 500,
+                 threads: int = 1) -> dict[str, Any]:
+    import torch
+    from sb3_contrib import TRPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from .encoded_env import EncoderFeatures, make_features
+    from .policy import PolicyConfig, make_cell, make_vec_env, resolve_encoder
+
+    torch.set_num_threads(threads)
+    enc_dir, _ = resolve_encoder(encoder)
+    features = make_features(enc_dir)
+    if isinstance(features, EncoderFeatures):
+        size = features.config.image_size
+        if image_size is not None and image_size != size:
+            raise ValueError(f"--image-size {image_size} differs from the encoder's {size} px: leave it out or use "
+                             f"{size}")
+        image_size = size
+    image_size = image_size or 128
+    steps = max(steps, 2 * envs)
+    config = PolicyConfig(peg=peg, episodes=1, seed=seed, envs=envs, max_steps=max_steps, image_size=image_size,
+                          steps_per_update=steps, batch_size=min(128, steps), threads=threads, eval_episodes=0)
+    options = config.cell_options()
+    probe = make_cell(options)
+    features.check(probe.observation_space, "the cell")
+
+    # encoder alone, on real observations
+    obs, _ = probe.reset(seed=seed)
+    observations = [obs]
+    for _ in range(15):
+        obs, *_ = probe.step(np.zeros(3))
+        observations.append(obs)
+    info = probe._info(contact=False)
+    for o in observations[:3]:
+        features(o, info)
+    started = time.perf_counter()
+    for o in observations:
+        features(o, info)
+    features_ms = 1e3 * (time.perf_counter() - started) / len(observations)
+    probe.close()
+
+    if envs == 1:
+        bare = DummyVecEnv([lambda: make_cell(options)])
+    else:
+        import functools
+
+        bare = SubprocVecEnv([functools.partial(make_cell, options) for _ in range(envs)], start_method="spawn")
+    train_venv = make_vec_env(options, features, config, [0] * envs, enc_dir)
+    try:
+        bare.seed(seed)
+        bare.reset()
+        rng = np.random.default_rng(seed)
+        actions = rng.uniform(-1, 1, (256, envs, 3)) * probe.config.max_displacement
+        model = TRPO("MlpPolicy", train_venv, n_steps=config.n_steps, batch_size=config.batch_size,
+                     policy_kwargs=dict(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
+                                        log_std_init=config.log_std_init), seed=seed, device="cpu", verbose=0)
+        marks: dict[str, float] = {}
+
+        class Marks(BaseCallback):
+            def _on_rollout_start(self) -> None:
+                marks["rollout_start"] = time.perf_counter()
+
+            def _on_rollout_end(self) -> None:
+                marks["rollout_end"] = time.perf_counter()
+
+            def _on_step(self) -> bool:
+                return True
+
+        callback = Marks()
+
+        def run_trpo() -> tuple[float, float, float]:
+            before = model.num_timesteps
+            started = time.perf_counter()
+            model.learn(total_timesteps=1, callback=callback, reset_num_timesteps=False, log_interval=None)
+            end = time.perf_counter()
+            n = model.num_timesteps - before
+            rollout = marks["rollout_end"] - marks["rollout_start"]
+            return n / (end - started), n / rollout, end - marks["rollout_end"]
+
+        _time_bare(bare, actions, steps)  # warm-up
+        run_trpo()
+        bare_rates, loop_rates, rollout_rates, update_s = [], [], [], []
+        for _ in range(repeats):
+            bare_rates.append(_time_bare(bare, actions, steps))
+            loop, rollout, update = run_trpo()
+            loop_rates.append(loop)
+            rollout_rates.append(rollout)
+            update_s.append(update)
+    finally:
+        bare.close()
+        train_venv.close()
+    env_rate = statistics.median(bare_rates)
+    loop_rate = statistics.median(loop_rates)
+    return {
+        "peg": peg,
+        "image_size": image_size,
+        "envs": envs,
+        "steps_per_run": int(config.n_steps * envs),
+        "repeats": repeats,
+        "threads": threads,
+        "observation": features.describe() if hasattr(features, "describe") else {"kind": features.kind},
+        "encoder": str(enc_dir) if enc_dir is not None else None,
+        "env_steps_per_s": env_rate,
+        "trpo_steps_per_s": loop_rate,
+        "ratio": loop_rate / env_rate,
+        "rollout_steps_per_s": statistics.median(rollout_rates),
+        "update_seconds": statistics.median(update_s),
+        "features_ms_per_obs": features_ms,
+        "runs": {"env_steps_per_s": bare_rates, "trpo_steps_per_s": loop_rates,
+                 "rollout_steps_per_s": rollout_rates, "update_seconds": update_s},
+        "target_ratio": 0.75,
+    }

@@ -1,0 +1,256 @@
+"""What a policy sees: the cell's observation encoded by a frozen representation, or a privileged state.
+
+Two feature maps, each usable as a gymnasium wrapper (for training, inside a VecEnv) and as a plain
+function of (observation, info) (for evaluation with :mod:`vtrl.evaluation`, which drives the unwrapped
+cell):
+
+* :class:`EncoderFeatures` / :class:`EncodedObservation` - the observation dict (rgb (S, S, 3) uint8,
+  depth (S, S, 1) m, ft (32, 6), proprio (13,)) goes through a :class:`vtmodels.train.FrozenEncoder`
+  under ``torch.no_grad`` in eval mode and comes out as z, a ``Box(z_dim)`` float32 vector. The encoder
+  runs once per env step and its weights never change: TRPO differentiates every policy parameter, so a
+  frozen encoder must sit outside the policy (see shared/reference/rl-and-hub.md); the rollout buffer
+  holds z. At construction the env must provide every modality the encoder was trained on, and its image
+  size must be the encoder's (no silent resizing of what the policy sees).
+* :class:`PrivilegedFeatures` / :class:`PrivilegedState` (``--encoder none``) - the upper-bound baseline:
+  a 25-d low-dimensional state with simulator ground truth a real robot would not have, namely
+  (each with a fixed scale, listed in ``PRIVILEGED_LAYOUT``)
+
+  ====================  ====  ========  ===================================================
+  part                  size  scale     meaning
+  ====================  ====  ========  ===================================================
+  peg_in_hole           3     x 20      peg tip in the hole frame (m): the exact hole pose
+  goal_minus_tip        3     x 100     controller goal minus tip (m)
+  tip_velocity          3     x 10      tip linear velocity (m/s), from proprio
+  tip_quaternion        4     x 1       tip orientation (w, x, y, z), from proprio
+  tip_angular_velocity  3     x 1       tip angular velocity (rad/s), from proprio
+  tip_position          3     x 5       tip position (m, world), from proprio
+  force_torque_mean     6     / 10      mean of the 32-sample F/T window (N, N m)
+  ====================  ====  ========  ===================================================
+
+  No image is rendered into it, but the cell still renders (its observation always has images); use a
+  small ``image_size`` for speed.
+
+An end-to-end variant (the encoder trained together with the policy) is not provided: see the report in
+vtrl/policy.py's docstring.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+VISION = ("rgb", "depth")
+
+PRIVILEGED_LAYOUT: tuple[tuple[str, int, float], ...] = (
+    ("peg_in_hole", 3, 20.0),
+    ("goal_minus_tip", 3, 100.0),
+    ("tip_velocity", 3, 10.0),
+    ("tip_quaternion", 4, 1.0),
+    ("tip_angular_velocity", 3, 1.0),
+    ("tip_position", 3, 5.0),
+    ("force_torque_mean", 6, 0.1),
+)
+PRIVILEGED_DIM = sum(n for _, n, _ in PRIVILEGED_LAYOUT)
+
+
+class EncoderMismatchError(ValueError):
+    """An env whose observation cannot feed the encoder (a missing modality, another image size)."""
+
+
+def observation_image_size(space: gym.spaces.Space) -> int | None:
+    """The side of the (square) images of a cell observation space, None without images."""
+    if not isinstance(space, gym.spaces.Dict):
+        return None
+    for key in VISION:
+        if key in space.spaces:
+            return int(space.spaces[key].shape[0])
+    return None
+
+
+def check_encoder_for_space(config, space: gym.spaces.Space, where: str = "the env") -> None:
+    """EncoderMismatchError naming the modality / size and the fix, unless `space` can feed `config`."""
+    if not isinstance(space, gym.spaces.Dict):
+        raise EncoderMismatchError(f"{where} has a {type(space).__name__} observation; the encoder needs the cell's "
+                                   f"dict observation (rgb, depth, ft, proprio): wrap the raw vt/PegInsertion-v0")
+    modalities = tuple(config.modalities)
+    have = list(space.spaces)
+    missing = [m for m in modalities if m not in space.spaces]
+    if missing:
+        raise EncoderMismatchError(
+            f"the encoder uses the modalit{'ies' if len(missing) > 1 else 'y'} {', '.join(map(repr, missing))} but "
+            f"{where}'s observation has only {', '.join(map(repr, have))}; give the policy an encoder trained "
+            f"without {', '.join(missing)} (`vt train-repr --modalities ...`) or an env that provides "
+            f"{'them' if len(missing) > 1 else 'it'}")
+    if any(m in VISION for m in modalities):
+        size = observation_image_size(space)
+        if size != config.image_size:
+            raise EncoderMismatchError(
+                f"{where} renders {size} px images but the encoder was trained on {config.image_size} px images; "
+                f"make the cell with image_size={config.image_size} (--image-size {config.image_size}) or use an "
+                f"encoder trained at {size} px")
+    for m in modalities:
+        sub = space.spaces[m]
+        want = {"ft": (32, 6), "proprio": (config.proprio_dim,)}.get(m)
+        if want is not None and tuple(sub.shape) != want:
+            raise EncoderMismatchError(f"{where}'s {m!r} observation is {tuple(sub.shape)}, the encoder needs {want}")
+
+
+def as_encoder_batch(obs: dict, modalities) -> dict:
+    """One cell observation -> the FrozenEncoder's batch of one: rgb (1, 3, H, W) in [0, 1], depth
+    (1, 1, H, W) m, ft (1, 32, 6), proprio (1, 13), raw (the encoder normalizes)."""
+    import torch
+
+    out = {}
+    for m in modalities:
+        x = torch.from_numpy(np.ascontiguousarray(obs[m]))
+        if m == "rgb":
+            x = x.permute(2, 0, 1).float().div_(255.0)
+        elif m == "depth":
+            x = x.permute(2, 0, 1).float()
+        else:
+            x = x.float()
+        out[m] = x.unsqueeze(0)
+    return out
+
+
+def as_encoder_batches(observations: list[dict], modalities) -> dict:
+    """Several cell observations stacked into one encoder batch."""
+    import torch
+
+    parts = [as_encoder_batch(o, modalities) for o in observations]
+    return {m: torch.cat([p[m] for p in parts]) for m in modalities}
+
+
+class EncoderFeatures:
+    """The frozen encoder as a feature map: ``features(obs, info=None) -> z`` ((z_dim,) float32).
+
+    `encoder` is a FrozenEncoder or the directory of a representation checkpoint (``vt train-repr --out``).
+    """
+
+    kind = "encoder"
+
+    def __init__(self, encoder, device: str = "cpu"):
+        from vtmodels.train import FrozenEncoder
+
+        if isinstance(encoder, (str, os.PathLike)):
+            encoder = FrozenEncoder(encoder)
+        self.encoder = encoder.to(device)
+        self.encoder.eval()
+        for p in self.encoder.parameters():
+            p.requires_grad_(False)
+        self.config = encoder.config
+        self.modalities = tuple(encoder.config.modalities)
+        self.dim = int(encoder.z_dim)
+        self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
+
+    def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
+        check_encoder_for_space(self.config, space, where)
+
+    def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
+        return self.batch([obs])[0]
+
+    def batch(self, observations: list[dict]) -> np.ndarray:
+        import torch
+
+        with torch.no_grad():
+            z = self.encoder(as_encoder_batches(observations, self.modalities))
+        return z.detach().cpu().numpy().astype(np.float32, copy=False)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.dim,
+                "image_size": int(self.config.image_size)}
+
+
+class PrivilegedFeatures:
+    """The privileged low-dimensional state (see the module docstring): ``features(obs, info) -> (25,)``."""
+
+    kind = "privileged"
+    dim = PRIVILEGED_DIM
+
+    def __init__(self):
+        self.space = gym.spaces.Box(-np.inf, np.inf, (PRIVILEGED_DIM,), np.float32)
+        self.modalities = ("proprio", "ft")
+
+    def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
+        if not isinstance(space, gym.spaces.Dict) or not all(k in space.spaces for k in ("proprio", "ft")):
+            raise EncoderMismatchError(f"the privileged state needs the cell's proprio and ft observations; {where} "
+                                       f"has {list(getattr(space, 'spaces', {})) or type(space).__name__}")
+
+    def __call__(self, obs: dict, info: dict) -> np.ndarray:
+        if info is None or "peg_pos_in_hole" not in info:
+            raise ValueError("the privileged state needs the cell's info (peg_pos_in_hole, goal_pos)")
+        p = np.asarray(obs["proprio"], np.float64)
+        tip = p[:3]
+        parts = {
+            "peg_in_hole": np.asarray(info["peg_pos_in_hole"], np.float64),
+            "goal_minus_tip": np.asarray(info["goal_pos"], np.float64) - tip,
+            "tip_velocity": p[3:6],
+            "tip_quaternion": p[6:10],
+            "tip_angular_velocity": p[10:13],
+            "tip_position": tip,
+            "force_torque_mean": np.asarray(obs["ft"], np.float64).mean(axis=0),
+        }
+        return np.concatenate([parts[name] * scale for name, _, scale in PRIVILEGED_LAYOUT]).astype(np.float32)
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "privileged", "dim": PRIVILEGED_DIM,
+                "layout": [{"name": n, "size": k, "scale": s} for n, k, s in PRIVILEGED_LAYOUT]}
+
+
+class EncodedObservation(gym.ObservationWrapper):
+    """The cell with its observation replaced by z = FrozenEncoder(observation): ``Box(z_dim)`` float32.
+
+    `encoder`: a FrozenEncoder, a representation checkpoint directory or an :class:`EncoderFeatures`.
+    Raises EncoderMismatchError at construction when the env lacks a modality of the encoder or renders
+    images of another size.
+    """
+
+    def __init__(self, env: gym.Env, encoder, device: str = "cpu"):
+        super().__init__(env)
+        self.features = encoder if isinstance(encoder, EncoderFeatures) else EncoderFeatures(encoder, device)
+        self.features.check(env.observation_space)
+        self.observation_space = self.features.space
+
+    @property
+    def encoder(self):
+        return self.features.encoder
+
+    def observation(self, observation):
+        return self.features(observation)
+
+
+class PrivilegedState(gym.Wrapper):
+    """The cell with its observation replaced by the privileged state (``Box(25)``; module docstring)."""
+
+    def __init__(self, env: gym.Env):
+        super().__init__(env)
+        self.features = PrivilegedFeatures()
+        self.features.check(env.observation_space)
+        self.observation_space = self.features.space
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return self.features(obs, info), info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self.features(obs, info), reward, terminated, truncated, info
+
+
+def make_features(encoder, device: str = "cpu"):
+    """EncoderFeatures for a checkpoint directory / FrozenEncoder, PrivilegedFeatures for None / "none"."""
+    if encoder is None or (isinstance(encoder, str) and encoder == "none"):
+        return PrivilegedFeatures()
+    if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures)):
+        return encoder
+    return EncoderFeatures(encoder, device)
+
+
+def wrap_features(env: gym.Env, features) -> gym.Env:
+    """`env` wrapped so that its observation is `features` (EncodedObservation or PrivilegedState)."""
+    if isinstance(features, PrivilegedFeatures):
+        return PrivilegedState(env)
+    return EncodedObservation(env, features)

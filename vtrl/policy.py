@@ -1,0 +1,806 @@
+"""TRPO policies on a frozen representation (or on the privileged state): training, checkpoints, loading.
+
+``train_policy(encoder, out_dir, PolicyConfig(...))`` trains an sb3-contrib TRPO ``MlpPolicy`` (Tanh MLP,
+``net_arch`` pi = vf = [128, 128]) in ``vt/PegInsertion-v0``. The policy sees z = FrozenEncoder(obs)
+(:class:`vtrl.encoded_env.EncodedObservation`, the encoder runs once per step under no_grad, outside
+the policy: TRPO differentiates every policy parameter, a frozen features extractor crashes it), or
+with ``encoder=None`` the privileged 25-d state (:class:`vtrl.encoded_env.PrivilegedState`, the upper
+bound baseline). Actions are in [-1, 1]^3, rescaled to +-max_displacement metres (gymnasium
+RescaleAction); rewards are multiplied by ``reward_scale`` for learning only (reported returns and
+reward % are the cell's own).
+
+Budget and order: training runs whole TRPO updates (``steps_per_update`` env steps each, split over
+``envs`` environments; episodes continue across updates) until at least ``episodes`` training episodes
+have finished. Episode k of environment j is reset with the seed ``episode_seeds(seed, k * envs + j)``.
+Every ``eval_every`` training episodes (and at the end) the policy is evaluated on ``eval_episodes``
+fixed episodes (seed ``eval_seed``, the same episodes each time) with deterministic actions (the mean)
+and with stochastic ones (drawn from each episode's own generator, so evaluation never moves the
+training RNG); both go to ``eval.jsonl``.
+
+Output directory (after every update, each file written to a temporary file + ``os.replace``,
+``checkpoint.json`` last: the commit point; its ``files`` lists the sha256 of every binary file, checked
+on resume and load, so an interrupted save is detected):
+
+* ``model.safetensors``  - the policy network (actor, critic, log std): portable weights;
+* ``trpo.zip``           - the sb3 model (policy, critic optimizer, hyper-parameters, counters);
+* ``train_state.pt``     - RNG states (torch, numpy, python) and the per-env episode counters;
+* ``encoder/``           - a copy of the frozen encoder (checkpoint.json, model.safetensors), so that
+  the directory is self-contained for ``vt push`` / ``vt pull`` and ``vt eval --policy DIR``;
+* ``episodes.jsonl``     - one line per finished training episode (outcome, steps, return, reward %);
+* ``eval.jsonl``         - one line per periodic evaluation (deterministic and stochastic summaries);
+* ``training_curve.png`` - reward % of the maximum and outcome shares against training episodes;
+* ``checkpoint.json``    - ``"kind": "policy"``, PolicyConfig, the encoder's identity (source path, sha256
+  of its checkpoint.json and weights, its dataset's immutable id and reference, model config), peg,
+  image size, seed, code version, progress counters, latest metrics, ``files``;
+* ``README.md``          - the model card (vtrl.policy_card).
+
+``resume=True`` continues from the last completed update: policy, critic optimizer, RNG states,
+counters and logs are restored; the episodes that were running when the run stopped are dropped and the
+environments start the next episodes of their seed sequence. So a resumed run is a valid continuation
+but not bit-identical to an uninterrupted one. Config fields other than ``episodes``, ``threads``,
+``eval_every`` and ``eval_episodes`` must match the checkpoint's, and the encoder's weights must be the
+same.
+
+Not done: an end-to-end variant (the encoder's weights trained by the policy gradient). It would need
+the images in the rollout buffer and TRPO's KL Hessian-vector products through the CNN.
+
+Threads: ``threads`` (default 1) torch threads in the trainer; with the sb3 reference's measurement
+(and the same seed) runs are bit-identical for a given thread count.
+"""
+
+from __future__ import annotations
+
+import vtdata  # noqa: F401  (MUJOCO_GL before mujoco; registers the env) - keep first
+
+import dataclasses
+import functools
+import io
+import json
+import math
+import os
+import random
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import gymnasium as gym
+import numpy as np
+
+from vtdata.cell.reward import OUTCOME_LABELS, reward_percent
+from vtdata.files import atomic_write as _atomic_write
+from vtdata.files import rng_state as _rng_state
+from vtdata.files import set_rng_state as _set_rng_state
+from vtdata.files import sha256 as _sha256
+
+from .encoded_env import EncoderFeatures, PrivilegedFeatures, make_features, wrap_features
+
+FORMAT_VERSION = 1
+KIND = "policy"
+CHECKPOINT_FILE = "checkpoint.json"
+WEIGHTS_FILE = "model.safetensors"
+SB3_FILE = "trpo.zip"
+STATE_FILE = "train_state.pt"
+ENCODER_DIR = "encoder"
+EPISODES_FILE = "episodes.jsonl"
+EVAL_LOG_FILE = "eval.jsonl"
+CURVE_FILE = "training_curve.png"
+CARD_FILE = "README.md"
+ENCODER_FILES = ("checkpoint.json", "model.safetensors")
+# Fields that may differ on resume: how long, how often evaluated, how fast - not what is computed.
+RESUMABLE_FIELDS = ("episodes", "threads", "eval_every", "eval_episodes", "device")
+
+
+class PolicyExistsError(FileExistsError, ValueError):
+    """out_dir holds a policy checkpoint already and resume was not asked for."""
+
+
+class PolicyMismatchError(ValueError):
+    """A policy used with a cell it was not trained for (another peg, image size, encoder)."""
+
+
+# ------------------------------------------------------------------------------------------------ config
+def _whole(name: str, value, low: int) -> None:
+    if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < low:
+        raise ValueError(f"{name} must be a whole number >= {low}, got {value!r}")
+
+
+def _number(name: str, value, low: float, high: float, strict_low: bool = False) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or value < low or value > high or (strict_low and value == low):
+        raise ValueError(f"{name} must be a number in {'(' if strict_low else '['}{low:g}, {high:g}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """TRPO training configuration, validated on construction (ValueError naming the field).
+
+    ``image_size`` must equal the encoder's (the cell renders at that size). ``steps_per_update``: env
+    steps per TRPO update over all envs (sb3's n_steps is this / envs, rounded up). ``eval_every``: 0 means
+    a tenth of ``episodes``. ``learning_rate`` is the critic's (Adam); the policy step is set by
+    ``target_kl``.
+    """
+
+    peg: str = "square"
+    episodes: int = 200
+    seed: int = 0
+    envs: int = 1
+    max_steps: int = 500
+    image_size: int = 128
+    clearance_mm: float = 2.0
+    steps_per_update: int = 2048
+    net_arch: tuple[int, ...] = (128, 128)
+    batch_size: int = 128
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    target_kl: float = 0.01
+    learning_rate: float = 1e-3
+    n_critic_updates: int = 10
+    cg_max_steps: int = 15
+    log_std_init: float = -0.5
+    reward_scale: float = 0.1
+    eval_every: int = 0
+    eval_episodes: int = 5
+    eval_seed: int = 1_000_003
+    threads: int = 1
+    device: str = "cpu"
+
+    def __post_init__(self):
+        from vtdata.cell.shapes import PEG_SHAPES
+
+        if self.peg not in PEG_SHAPES:
+            raise ValueError(f"unknown peg {self.peg!r}; choose one of: {', '.join(PEG_SHAPES)}")
+        for name, low in (("episodes", 1), ("seed", 0), ("envs", 1), ("max_steps", 1), ("image_size", 16),
+                          ("steps_per_update", 2), ("batch_size", 2), ("n_critic_updates", 1),
+                          ("cg_max_steps", 1), ("eval_every", 0), ("eval_episodes", 0), ("eval_seed", 0),
+                          ("threads", 1)):
+            _whole(name, getattr(self, name), low)
+        object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+        if not self.net_arch or any(n < 1 for n in self.net_arch):
+            raise ValueError(f"net_arch must be a non-empty list of layer widths >= 1, got {self.net_arch!r}")
+        _number("gamma", self.gamma, 0.0, 1.0)
+        _number("gae_lambda", self.gae_lambda, 0.0, 1.0)
+        _number("target_kl", self.target_kl, 0.0, 10.0, strict_low=True)
+        _number("learning_rate", self.learning_rate, 0.0, 1.0, strict_low=True)
+        _number("log_std_init", self.log_std_init, -10.0, 2.0)
+        _number("reward_scale", self.reward_scale, 0.0, 1e3, strict_low=True)
+        _number("clearance_mm", self.clearance_mm, 0.0, 20.0, strict_low=True)
+        if not isinstance(self.device, str) or not self.device:
+            raise ValueError(f"device must be a torch device name, got {self.device!r}")
+
+    @property
+    def n_steps(self) -> int:
+        """sb3's rollout length per env."""
+        return max(1, math.ceil(self.steps_per_update / self.envs))
+
+    @property
+    def eval_interval(self) -> int:
+        return self.eval_every or max(1, self.episodes // 10)
+
+    def cell_options(self) -> dict[str, Any]:
+        return {"peg": self.peg, "image_size": self.image_size, "max_steps": self.max_steps,
+                "clearance_mm": self.clearance_mm}
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "PolicyConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: (tuple(v) if k == "net_arch" else v) for k, v in d.items() if k in known})
+
+
+def config_differences(stored: dict, current: dict) -> list[str]:
+    return sorted(k for k in set(stored) | set(current)
+                  if k not in RESUMABLE_FIELDS and json.loads(json.dumps(stored.get(k)))
+                  != json.loads(json.dumps(current.get(k))))
+
+
+# ------------------------------------------------------------------------------------------------ files
+
+
+
+
+def _jsonl(rows: list[dict]) -> bytes:
+    return "".join(json.dumps(r, default=_json_default) + "\n" for r in rows).encode("utf-8")
+
+
+def _json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")
+
+
+def _read_jsonl(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    return [json.loads(x) for x in path.read_text(encoding="utf-8").splitlines() if x.strip()]
+
+
+def read_policy_metadata(directory: str | os.PathLike) -> dict[str, Any]:
+    """checkpoint.json of a policy directory; FileNotFoundError / PolicyMismatchError otherwise."""
+    path = Path(directory) / CHECKPOINT_FILE
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found: {directory} holds no policy (train one with `vt train-policy`)")
+    meta = json.loads(path.read_text(encoding="utf-8"))
+    if meta.get("kind") != KIND:
+        if isinstance(meta.get("model_config"), dict):
+            raise PolicyMismatchError(f"{directory} is a representation checkpoint (`vt train-repr`), not a policy; "
+                                      f"train a policy on it with `vt train-policy --encoder {directory} ...`")
+        raise PolicyMismatchError(f"{directory} is not a policy directory (checkpoint.json has kind "
+                                  f"{meta.get('kind')!r}; policies come from `vt train-policy`)")
+    return meta
+
+
+def is_policy_dir(path: str | os.PathLike) -> bool:
+    p = Path(path) / CHECKPOINT_FILE
+    if not p.is_file():
+        return False
+    try:
+        return json.loads(p.read_text(encoding="utf-8")).get("kind") == KIND
+    except (OSError, ValueError):
+        return False
+
+
+def _verify(directory: Path, meta: dict) -> None:
+    from vtdata.model_store import verify_model_files
+
+    try:
+        verify_model_files(directory, meta)
+    except ValueError as exc:
+        raise RuntimeError(f"policy checkpoint {directory} is damaged: {exc}") from None
+
+
+
+
+
+
+# ------------------------------------------------------------------------------------------------ encoder
+def resolve_encoder(encoder) -> tuple[Path | None, str | None]:
+    """(checkpoint directory, store reference or None) of --encoder: a directory, NAME@VERSION of the local
+    model store, or None / "none" (the privileged state)."""
+    if encoder is None or (isinstance(encoder, str) and encoder.strip().lower() == "none"):
+        return None, None
+    text = str(encoder)
+    path = Path(text).expanduser()
+    found: tuple[Path, str | None] | None = None
+    if path.is_dir():
+        found = path.resolve(), None
+    elif "@" in text and not path.exists():
+        from vtdata.model_store import ModelStore
+        from vtdata.store import parse_ref
+
+        ref = parse_ref(text)
+        if ref.is_hub:
+            raise ValueError(f"--encoder {text}: Hub models are not used directly; `vt pull {text} --kind model "
+                             f"--to DIR` first and pass --encoder DIR")
+        stored, _ = ModelStore().resolve(ref)
+        found = Path(stored), str(ref)
+    if found is not None:
+        if is_policy_dir(found[0]):
+            raise ValueError(f"--encoder {text} is a policy (`vt train-policy`), not a representation checkpoint "
+                             f"(`vt train-repr --out DIR`)")
+        if not (found[0] / "checkpoint.json").is_file():
+            raise ValueError(f"--encoder {text}: {found[0]} holds no checkpoint.json; pass the output folder of "
+                             f"`vt train-repr --out DIR`")
+        return found
+    raise ValueError(f"--encoder {text!r} is neither a representation checkpoint directory (`vt train-repr --out "
+                     f"DIR`), a NAME@VERSION of the local model store, nor 'none'")
+
+
+def encoder_identity(directory: Path, reference: str | None = None) -> dict[str, Any]:
+    """What identifies an encoder: paths, sha256 of its checkpoint.json and weights, its dataset's id."""
+    from vtdata.model_store import file_sha256
+
+    meta = json.loads((directory / "checkpoint.json").read_text(encoding="utf-8"))
+    weights = file_sha256(directory / "model.safetensors")
+    recorded = (meta.get("files") or {}).get("model.safetensors")
+    if recorded is not None and recorded != weights:
+        raise RuntimeError(f"{directory}/model.safetensors does not match its checkpoint.json (sha256 {weights}, "
+                           f"recorded {recorded}): the encoder checkpoint is damaged")
+    model = meta.get("model_config") or {}
+    dataset = meta.get("dataset") or {}
+    return {
+        "kind": "encoder",
+        "source_path": str(directory),
+        "reference": reference,
+        "checkpoint_sha256": file_sha256(directory / "checkpoint.json"),
+        "weights_sha256": weights,
+        "epoch": meta.get("epoch"),
+        "dataset_immutable_id": dataset.get("immutable_id"),
+        "dataset_reference": dataset.get("reference"),
+        "dataset_path": dataset.get("path"),
+        "model_config": {k: model.get(k) for k in ("modalities", "fusion", "z_dim", "image_size")},
+        "code_version": meta.get("code_version"),
+        "copy": ENCODER_DIR,
+    }
+
+
+def _copy_encoder(src: Path, out: Path) -> None:
+    """src's checkpoint.json + model.safetensors into out/encoder (temporary sibling + rename)."""
+    target = out / ENCODER_DIR
+    if target.exists():
+        shutil.rmtree(target)
+    tmp = Path(tempfile.mkdtemp(dir=out, prefix=".encoder-"))
+    try:
+        for name in ENCODER_FILES:
+            shutil.copyfile(src / name, tmp / name)
+        os.replace(tmp, target)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+# ------------------------------------------------------------------------------------------------ envs
+class SeededEpisodes(gym.Wrapper):
+    """Reset k of env `rank` (of `envs`) uses ``episode_seeds(seed, k * envs + rank)``, whatever seed
+    the caller passes (so auto-resets in a VecEnv are reproducible and resumable)."""
+
+    def __init__(self, env: gym.Env, seed: int, rank: int, envs: int, start: int = 0):
+        super().__init__(env)
+        self.base_seed, self.rank, self.envs = int(seed), int(rank), int(envs)
+        self.episodes_started = int(start)
+
+    def reset(self, *, seed=None, options=None):
+        from vtdata.seeding import episode_seeds
+
+        env_seed, _ = episode_seeds(self.base_seed, self.episodes_started * self.envs + self.rank)
+        self.episodes_started += 1
+        return self.env.reset(seed=env_seed, options=options)
+
+
+class ScaleReward(gym.RewardWrapper):
+    def __init__(self, env: gym.Env, scale: float):
+        super().__init__(env)
+        self.scale = float(scale)
+
+    def reward(self, reward):
+        return float(reward) * self.scale
+
+
+def make_cell(options: dict[str, Any]):
+    from vtdata.cell.env import PegInsertionEnv
+
+    return PegInsertionEnv(**options)
+
+
+def make_training_env(options: dict[str, Any], features, seed: int, rank: int, envs: int, start: int = 0,
+                      reward_scale: float = 1.0, threads: int | None = None) -> gym.Env:
+    """One training env: cell -> seeded resets -> features (z or privileged state) -> actions in [-1, 1]
+    -> scaled reward. `features`: an EncoderFeatures / PrivilegedFeatures, or an encoder directory / None
+    (built here: for subprocess workers)."""
+    if threads is not None:
+        import torch
+
+        torch.set_num_threads(threads)
+    env = make_cell(options)
+    env = SeededEpisodes(env, seed, rank, envs, start)
+    env = wrap_features(env, make_features(features))
+    shape = env.action_space.shape
+    env = gym.wrappers.RescaleAction(env, np.full(shape, -1.0, np.float32), np.full(shape, 1.0, np.float32))
+    if reward_scale != 1.0:
+        env = ScaleReward(env, reward_scale)
+    return env
+
+
+def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts: list[int],
+                 encoder_dir: Path | None):
+    """DummyVecEnv (envs = 1, features shared in-process) or SubprocVecEnv (spawned workers, each loading
+    the encoder from `encoder_dir`, one torch thread each)."""
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    if config.envs == 1:
+        return DummyVecEnv([functools.partial(make_training_env, options, features, config.seed, 0, 1, starts[0],
+                                              config.reward_scale)])
+    spec = str(encoder_dir) if encoder_dir is not None else None
+    fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
+                             config.reward_scale, 1) for j in range(config.envs)]
+    return SubprocVecEnv(fns, start_method="spawn")
+
+
+# ------------------------------------------------------------------------------------------------ acting
+class PolicyRunner:
+    """A trained policy with the interface of the scripted ones (vtdata.policies): ``reset(rng, info)``,
+    ``act(obs, info) -> displacement in m``. Deterministic: the Gaussian's mean; else a draw from the
+    episode's generator (never the global torch RNG)."""
+
+    def __init__(self, policy, features, max_displacement: float, deterministic: bool = True):
+        self.policy = policy
+        self.features = features
+        self.max_displacement = float(max_displacement)
+        self.deterministic = deterministic
+        self._rng = np.random.default_rng(0)
+
+    def reset(self, rng: np.random.Generator, info: dict) -> None:
+        self._rng = rng
+
+    def action(self, x: np.ndarray) -> np.ndarray:
+        """The policy's action in [-1, 1]^3 for the feature vector x."""
+        import torch
+
+        with torch.no_grad():
+            obs = torch.as_tensor(np.asarray(x, np.float32)[None], device=self.policy.device)
+            dist = self.policy.get_distribution(obs).distribution
+            mean = dist.mean[0].cpu().numpy().astype(np.float64)
+            if self.deterministic:
+                a = mean
+            else:
+                a = mean + dist.stddev[0].cpu().numpy() * self._rng.standard_normal(mean.shape)
+        return np.clip(a, -1.0, 1.0)
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        return self.action(self.features(obs, info)) * self.max_displacement
+
+
+@dataclass
+class LoadedPolicy:
+    directory: Path
+    meta: dict[str, Any]
+    config: PolicyConfig
+    policy: Any  # sb3 ActorCriticPolicy
+    features: Any  # EncoderFeatures | PrivilegedFeatures
+
+    def check_cell(self, cell_config, space=None, cross_peg: bool = False) -> None:
+        """PolicyMismatchError unless the cell is the one the policy was trained for."""
+        c = self.config
+        if cell_config.peg != c.peg and not cross_peg:
+            raise PolicyMismatchError(f"policy {self.directory} was trained on the {c.peg!r} peg, the cell has "
+                                      f"{cell_config.peg!r}: evaluate with --peg {c.peg} (or pass --cross-peg to "
+                                      f"test it on other pegs on purpose)")
+        if cell_config.image_size != c.image_size:
+            raise PolicyMismatchError(f"policy {self.directory} was trained with {c.image_size} px images, the "
+                                      f"cell renders {cell_config.image_size} px: use --image-size {c.image_size}")
+        if space is not None:
+            self.features.check(space, "the cell")
+
+    def runner(self, env, deterministic: bool = True, cross_peg: bool = False) -> PolicyRunner:
+        self.check_cell(env.config, env.observation_space, cross_peg)
+        return PolicyRunner(self.policy, self.features, env.config.max_displacement, deterministic)
+
+
+def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPolicy:
+    """A trained policy directory: files checked against checkpoint.json, the sb3 policy (eval mode) and
+    its features (the copied encoder, or the privileged state)."""
+    from stable_baselines3.common.utils import get_device
+
+    directory = Path(directory).expanduser()
+    if not directory.is_dir():
+        raise FileNotFoundError(f"policy directory {directory} does not exist")
+    meta = read_policy_metadata(directory)
+    _verify(directory, meta)
+    config = PolicyConfig.from_dict(meta["policy_config"])
+    from sb3_contrib import TRPO
+
+    model = TRPO.load(directory / SB3_FILE, device=get_device(device))
+    policy = model.policy
+    policy.set_training_mode(False)
+    if meta["encoder"]["kind"] == "encoder":
+        features = EncoderFeatures(directory / ENCODER_DIR, device)
+        copied = meta["files"].get(f"{ENCODER_DIR}/model.safetensors")
+        if copied != meta["encoder"]["weights_sha256"]:
+            raise RuntimeError(f"{directory}: the copied encoder's weights ({copied}) are not the ones the policy "
+                               f"was trained with ({meta['encoder']['weights_sha256']})")
+        if features.config.image_size != config.image_size or features.dim != policy.observation_space.shape[0]:
+            raise RuntimeError(f"{directory}: the copied encoder does not fit the policy (z {features.dim}, "
+                               f"{features.config.image_size} px) - the checkpoint is inconsistent")
+    else:
+        features = PrivilegedFeatures()
+    return LoadedPolicy(directory, meta, config, policy, features)
+
+
+_loaded: dict[str, LoadedPolicy] = {}
+
+
+def make_policy_runner(directory: str, env, cross_peg: bool = False, deterministic: bool = True) -> PolicyRunner:
+    """make_policy(env) for vtrl.evaluation.rollouts (picklable with functools.partial); the loaded policy
+    is cached per process."""
+    key = str(Path(directory).expanduser().resolve())
+    if key not in _loaded:
+        import torch
+
+        torch.set_num_threads(1)
+        _loaded[key] = load_policy(key)
+    return _loaded[key].runner(env, deterministic, cross_peg)
+
+
+# ------------------------------------------------------------------------------------------------ training
+def _episode_record(info: dict, max_steps: int, reward_params, index: int, env_index: int,
+                    timesteps: int) -> dict[str, Any]:
+    steps = int(info["step"])
+    ret = float(info["episode_return"])
+    return {"episode": index, "env": env_index, "outcome": info["outcome"], "steps": steps,
+            "episode_return": ret,
+            "reward_percent": reward_percent(ret, steps, max_steps, bool(info["completed"]), reward_params),
+            "sim_fault": info.get("sim_fault", ""), "timesteps": timesteps}
+
+
+def evaluate_now(policy, features, env, episodes: int, seed: int, deterministic: bool) -> dict[str, Any]:
+    """summarize() of `episodes` episodes (seed, 0..episodes-1) of the policy in `env` (a bare cell)."""
+    from .evaluation import run_episode, summarize
+
+    runner = PolicyRunner(policy, features, env.config.max_displacement, deterministic)
+    return summarize(run_episode(env, runner, seed, i) for i in range(episodes))
+
+
+def _plot_curve(episodes: list[dict], evals: list[dict], path: Path, title: str) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 3.6))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    if episodes:
+        x = np.arange(1, len(episodes) + 1)
+        window = max(1, min(50, len(episodes) // 10 or 1))
+        kernel = np.ones(window) / window
+
+        def smooth(v):
+            v = np.asarray(v, float)
+            if window == 1:
+                return v
+            s = np.convolve(v, kernel, mode="full")[: len(v)]
+            s[: window - 1] = np.cumsum(v[: window - 1]) / np.arange(1, window)
+            return s
+
+        ax1.plot(x, [e["reward_percent"] for e in episodes], ".", alpha=0.25, color="tab:blue", ms=3)
+        ax1.plot(x, smooth([e["reward_percent"] for e in episodes]), color="tab:blue",
+                 label=f"training (mean of {window})")
+        shares = np.array([smooth([e["outcome"] == k for e in episodes]) for k in OUTCOME_LABELS])
+        palette = {"completed": "tab:green", "inserted": "tab:olive", "touched": "tab:orange", "failed": "tab:red"}
+        ax2.stackplot(x, shares, labels=list(OUTCOME_LABELS), alpha=0.8,
+                      colors=[palette.get(k, "tab:gray") for k in OUTCOME_LABELS])
+    if evals:
+        ex = [e["episodes"] for e in evals]
+        ax1.plot(ex, [e["deterministic"]["reward_percent_mean"] for e in evals], "o-", color="black",
+                 label="eval, deterministic")
+        if all("stochastic" in e for e in evals):
+            ax1.plot(ex, [e["stochastic"]["reward_percent_mean"] for e in evals], "s--", color="gray",
+                     label="eval, stochastic")
+        ax2.plot(ex, [e["deterministic"]["completion_rate"] for e in evals], "o-", color="black",
+                 label="eval completion (det.)")
+    ax1.set_xlabel("training episodes")
+    ax1.set_ylabel("reward, % of max")
+    ax1.set_ylim(0, 100)
+    ax1.legend(fontsize=8)
+    ax1.set_title(title, fontsize=9)
+    ax2.set_xlabel("training episodes")
+    ax2.set_ylabel("share of episodes")
+    ax2.set_ylim(0, 1)
+    ax2.legend(fontsize=7, loc="upper left")
+    ax2.set_title("outcomes (training episodes)", fontsize=9)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    _atomic_write(path, buf.getvalue())
+
+
+def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, resume: bool = False,
+                 progress: bool = True, on_update: Callable[[dict, Any], None] | None = None) -> dict[str, Any]:
+    """Train (or continue, with resume) a TRPO policy; return a summary dict (see the module docstring).
+
+    `on_update(row, model)`, if given, is called after every update has been saved, with that update's
+    metrics and the sb3 TRPO model.
+
+    `encoder`: a representation checkpoint directory, a NAME@VERSION of the local model store, or None /
+    "none" for the privileged state. Bad input (an unknown field value, an image size other than the
+    encoder's, an encoder whose modalities the cell lacks, an existing checkpoint without resume, a resume
+    with other settings) raises ValueError before any training starts.
+    """
+    import torch
+    from sb3_contrib import TRPO
+    from stable_baselines3.common.callbacks import BaseCallback
+    from tqdm import tqdm
+
+    from vtdata.cell.reward import RewardParams
+    from vtdata.provenance import code_version
+
+    if not isinstance(config, PolicyConfig):
+        raise ValueError(f"config must be a PolicyConfig, got {type(config).__name__}")
+    out = Path(out_dir).expanduser()
+    has_checkpoint = (out / CHECKPOINT_FILE).exists()
+    if has_checkpoint and not resume:
+        raise PolicyExistsError(f"{out} already holds a policy checkpoint; pass --resume to continue it or choose "
+                                f"another output directory")
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a directory")
+    enc_dir, enc_ref = resolve_encoder(encoder)
+    stored = read_policy_metadata(out) if has_checkpoint else None
+    identity = encoder_identity(enc_dir, enc_ref) if enc_dir is not None else \
+        {"kind": "privileged", **PrivilegedFeatures().describe()}
+    if stored is not None:
+        diffs = config_differences(stored["policy_config"], config.to_dict())
+        if stored["encoder"]["kind"] != identity["kind"]:
+            diffs.append("encoder (privileged state vs frozen encoder)")
+        elif identity["kind"] == "encoder" and stored["encoder"]["weights_sha256"] != identity["weights_sha256"]:
+            diffs.append("encoder weights (sha256)")
+        if diffs:
+            raise ValueError(f"cannot resume {out}: {', '.join(diffs)} differ(s) from the checkpoint's; use the same "
+                             f"settings and encoder, or a new output directory")
+        _verify(out, stored)
+        identity = stored["encoder"]
+
+    torch.set_num_threads(config.threads)
+    features = make_features(enc_dir)
+    if isinstance(features, EncoderFeatures) and features.config.image_size != config.image_size:
+        raise ValueError(f"--image-size {config.image_size} differs from the encoder's {features.config.image_size} "
+                         f"px (the policy would see images the encoder was not trained on): use --image-size "
+                         f"{features.config.image_size} or leave it out")
+    options = config.cell_options()
+    eval_env = make_cell(options)
+    try:
+        features.check(eval_env.observation_space, "the cell")
+        return _train(out, config, options, features, enc_dir, identity, stored, eval_env, progress, on_update,
+                      TRPO, BaseCallback, tqdm, RewardParams(), code_version())
+    finally:
+        eval_env.close()
+
+
+def _train(out, config, options, features, enc_dir, identity, stored, eval_env, progress, on_update, TRPO,
+           BaseCallback, tqdm, reward_params, code) -> dict[str, Any]:
+    import torch
+    from safetensors.torch import save as save_tensors
+
+    out.mkdir(parents=True, exist_ok=True)
+    if enc_dir is not None and stored is None:
+        _copy_encoder(enc_dir, out)
+    state = None
+    if stored is not None:
+        state = torch.load(out / STATE_FILE, weights_only=True)
+    starts = list(state["episodes_started"]) if state is not None else [0] * config.envs
+    venv = make_vec_env(options, features, config, starts, out / ENCODER_DIR if enc_dir is not None else None)
+    try:
+        policy_kwargs = dict(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
+                             log_std_init=config.log_std_init)
+        if stored is None:
+            model = TRPO("MlpPolicy", venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
+                         batch_size=config.batch_size, gamma=config.gamma, gae_lambda=config.gae_lambda,
+                         target_kl=config.target_kl, n_critic_updates=config.n_critic_updates,
+                         cg_max_steps=config.cg_max_steps, policy_kwargs=policy_kwargs, seed=config.seed,
+                         device=config.device, verbose=0)
+            episodes: list[dict] = []
+            evals: list[dict] = []
+            updates = 0
+        else:
+            model = TRPO.load(out / SB3_FILE, env=venv, device=config.device)
+            _set_rng_state(state["rng"])
+            updates = int(stored["progress"]["updates"])
+            episodes = _read_jsonl(out / EPISODES_FILE)[: int(stored["progress"]["episodes"])]
+            evals = [e for e in _read_jsonl(out / EVAL_LOG_FILE) if e["update"] <= updates]
+        if features.dim != model.observation_space.shape[0]:
+            raise ValueError(f"the policy takes {model.observation_space.shape[0]}-d observations, the features are "
+                             f"{features.dim}-d")
+
+        started = time.perf_counter()
+        steps_at_start = model.num_timesteps
+        bar = tqdm(total=config.episodes, initial=min(len(episodes), config.episodes), desc="train-policy",
+                   unit="ep", file=sys.stderr, disable=not progress, dynamic_ncols=True)
+
+        def postfix() -> dict:
+            recent = episodes[-20:]
+            rate = (model.num_timesteps - steps_at_start) / max(time.perf_counter() - started, 1e-9)
+            return {"return": f"{np.mean([e['episode_return'] for e in recent]):.0f}" if recent else "-",
+                    "completed": f"{np.mean([e['outcome'] == 'completed' for e in recent]):.2f}" if recent else "-",
+                    "steps/s": f"{rate:.0f}", "updates": updates}
+
+        class Recorder(BaseCallback):
+            def _on_step(self) -> bool:
+                for i, done in enumerate(self.locals["dones"]):
+                    if done:
+                        episodes.append(_episode_record(self.locals["infos"][i], config.max_steps, reward_params,
+                                                        len(episodes), i, self.model.num_timesteps))
+                        if len(episodes) <= config.episodes:
+                            bar.update()
+                        bar.set_postfix(postfix(), refresh=False)
+                return True
+
+        recorder = Recorder()
+        next_eval = ((evals[-1]["episodes"] // config.eval_interval) + 1) * config.eval_interval if evals \
+            else config.eval_interval
+        last_train: dict[str, float] = {}
+        while len(episodes) < config.episodes:
+            update_started = time.perf_counter()
+            steps_before = model.num_timesteps
+            model.learn(total_timesteps=1, callback=recorder, reset_num_timesteps=False, log_interval=None,
+                        progress_bar=False)
+            updates += 1
+            last_train = {k.removeprefix("train/"): float(v) for k, v in model.logger.name_to_value.items()
+                          if k.startswith("train/")}
+            seconds = time.perf_counter() - update_started
+            row = {"update": updates, "episodes": len(episodes), "timesteps": model.num_timesteps,
+                   "steps_per_s": (model.num_timesteps - steps_before) / max(seconds, 1e-9), **last_train}
+            if config.eval_episodes and (len(episodes) >= next_eval or len(episodes) >= config.episodes):
+                row_eval = {"update": updates, "episodes": len(episodes), "timesteps": model.num_timesteps}
+                for mode in ("deterministic", "stochastic"):
+                    row_eval[mode] = evaluate_now(model.policy, features, eval_env, config.eval_episodes,
+                                                  config.eval_seed, mode == "deterministic")
+                model.policy.set_training_mode(False)
+                evals.append(row_eval)
+                while next_eval <= len(episodes):
+                    next_eval += config.eval_interval
+            _save(out, model, venv, config, identity, episodes, evals, updates, row, code, save_tensors,
+                  eval_env.config.max_displacement)
+            if on_update is not None:
+                on_update(row, model)
+            bar.set_postfix(postfix(), refresh=True)
+        bar.close()
+    finally:
+        venv.close()
+    meta = read_policy_metadata(out)
+    return {"out_dir": str(out), "updates": meta["progress"]["updates"], "episodes": meta["progress"]["episodes"],
+            "timesteps": meta["progress"]["timesteps"], "metrics": meta["metrics"], "encoder": identity,
+            "last_eval": evals[-1] if evals else None,
+            "seconds": round(time.perf_counter() - started, 2),
+            "files": {name: str(out / name) for name in (CHECKPOINT_FILE, WEIGHTS_FILE, SB3_FILE, EPISODES_FILE,
+                                                          EVAL_LOG_FILE, CURVE_FILE, CARD_FILE)}}
+
+
+def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes: list[dict], evals: list[dict],
+          updates: int, row: dict, code: dict, save_tensors, max_displacement: float) -> None:
+    import torch
+
+    weights = save_tensors({k: v.detach().cpu().contiguous().clone() for k, v in model.policy.state_dict().items()})
+    buf = io.BytesIO()
+    model.save(buf)
+    sb3_bytes = buf.getvalue()
+    buf = io.BytesIO()
+    torch.save({"rng": _rng_state(), "episodes_started": [int(x) for x in venv.get_attr("episodes_started")],
+                "updates": updates}, buf)
+    state_bytes = buf.getvalue()
+    files = {WEIGHTS_FILE: _sha256(weights), SB3_FILE: _sha256(sb3_bytes), STATE_FILE: _sha256(state_bytes)}
+    if identity["kind"] == "encoder":
+        from vtdata.model_store import file_sha256
+
+        for name in ENCODER_FILES:
+            files[f"{ENCODER_DIR}/{name}"] = file_sha256(out / ENCODER_DIR / name)
+    _atomic_write(out / WEIGHTS_FILE, weights)
+    _atomic_write(out / SB3_FILE, sb3_bytes)
+    _atomic_write(out / STATE_FILE, state_bytes)
+    _atomic_write(out / EPISODES_FILE, _jsonl(episodes))
+    _atomic_write(out / EVAL_LOG_FILE, _jsonl(evals))
+    what = "privileged state" if identity["kind"] == "privileged" else \
+        f"frozen encoder z{identity['model_config'].get('z_dim')}"
+    _plot_curve(episodes, evals, out / CURVE_FILE, f"TRPO, {config.peg} peg, {what}")
+    recent = episodes[-50:]
+    metrics = {
+        **row,
+        "recent_episodes": len(recent),
+        "recent_reward_percent": float(np.mean([e["reward_percent"] for e in recent])) if recent else None,
+        "recent_completion_rate": float(np.mean([e["outcome"] == "completed" for e in recent])) if recent else None,
+    }
+    if evals:
+        metrics["eval"] = {"episodes": evals[-1]["episodes"],
+                           "deterministic": {k: evals[-1]["deterministic"][k] for k in
+                                             ("completion_rate", "reward_percent_mean", *OUTCOME_LABELS)},
+                           "stochastic": {k: evals[-1]["stochastic"][k] for k in
+                                          ("completion_rate", "reward_percent_mean", *OUTCOME_LABELS)}}
+    meta = {
+        "kind": KIND,
+        "format_version": FORMAT_VERSION,
+        "algorithm": "TRPO (sb3-contrib)",
+        "policy_config": config.to_dict(),
+        "peg": config.peg,
+        "image_size": config.image_size,
+        "seed": config.seed,
+        "encoder": identity,
+        "observation": {"dim": int(model.observation_space.shape[0]), "kind": identity["kind"]},
+        "action": {"space": "[-1, 1]^3, times max_displacement (m)", "max_displacement": max_displacement},
+        "code_version": code,
+        "progress": {"updates": updates, "episodes": len(episodes), "timesteps": int(model.num_timesteps)},
+        "metrics": metrics,
+        "files": files,
+    }
+    _atomic_write(out / CHECKPOINT_FILE, (json.dumps(meta, indent=2, default=_json_default) + "\n").encode("utf-8"))
+    from .policy_card import render_policy_card
+
+    _atomic_write(out / CARD_FILE, render_policy_card(out).encode("utf-8"))
+
+
+__all__ = ["PolicyConfig", "train_policy", "load_policy", "PolicyRunner", "LoadedPolicy", "make_policy_runner",
+           "PolicyExistsError", "PolicyMismatchError", "is_policy_dir", "read_policy_metadata"]
