@@ -85,6 +85,10 @@ def test_same_dataset_whatever_the_number_of_workers(collected, collected_two_wo
         assert a.equals(b)
     assert _episodes(one).equals(_episodes(two))
     assert (one / "meta" / "stats.json").read_text() == (two / "meta" / "stats.json").read_text()
+    # lerobot aggregates stats over a set: in another process (hash seed) the order would differ, and
+    # with it the content hash of an identical dataset; the keys are written sorted.
+    keys = list(json.loads((one / "meta" / "stats.json").read_text()))
+    assert keys == sorted(keys)
     da, db = _load(one), _load(two)
     for i in range(len(da)):
         for key in (schema.RGB, schema.DEPTH):

@@ -332,7 +332,8 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
         from lerobot.datasets.compute_stats import aggregate_stats
         from lerobot.datasets.io_utils import write_stats, write_tasks
 
-        write_stats(aggregate_stats(all_stats), tmp)
+        # lerobot aggregates over a set of keys: sort them, or equal datasets differ in content hash.
+        write_stats(dict(sorted(aggregate_stats(all_stats).items())), tmp)
         write_tasks(pd.DataFrame({"task_index": list(range(len(tasks)))}, index=pd.Index(tasks, name="task")), tmp)
         info = dict(infos[0])
         info["features"] = {k: {**f, "shape": list(f["shape"])} for k, f in features.items()}
