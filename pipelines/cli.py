@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import functools
 import json
-import math
 import sys
 import time
 from typing import Any, Callable
@@ -19,6 +18,7 @@ import vtdata  # noqa: F401  (sets MUJOCO_GL before mujoco loads, registers the 
 from vtdata.cell.shapes import PEG_SHAPES
 from vtdata.policies import POLICY_NAMES
 
+from pipelines.argtypes import non_negative_int, positive_float, positive_int
 
 class UsageError(Exception):
     """Bad input from the user: the message names the value and what is allowed."""
@@ -43,25 +43,6 @@ def single_peg(text: str) -> str:
         raise argparse.ArgumentTypeError(f"unknown peg {text!r}; choose from: {', '.join(PEG_SHAPES)}")
     return text
 
-
-def _bounded(convert: Callable, low: float, strict: bool, what: str) -> Callable[[str], Any]:
-    """An argparse type: `convert` the text and require value > low (strict) or >= low."""
-
-    def parse(text: str):
-        try:
-            value = convert(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
-        if not math.isfinite(value) or value < low or (strict and value == low):
-            raise argparse.ArgumentTypeError(f"expected {what}, got {text}")
-        return value
-
-    return parse
-
-
-positive_int = _bounded(int, 1, False, "a whole number >= 1")
-non_negative_int = _bounded(int, 0, False, "a whole number >= 0")
-positive_float = _bounded(float, 0.0, True, "a finite number > 0")
 
 
 def step_window(text: str) -> tuple[int, int]:

@@ -9,6 +9,8 @@ returns "exit_code": 1 when a check fails, for main() to exit with.
 from __future__ import annotations
 
 import argparse
+
+from pipelines.argtypes import positive_int
 import sys
 from pathlib import Path
 from typing import Any
@@ -131,7 +133,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     va = subparsers.add_parser("validate", parents=[common], formatter_class=raw, description=VALIDATE_DESCRIPTION,
                                help="check a dataset and its labels (exit 1 when a check fails)")
     va.add_argument("ref", metavar="REF", help=REF_HELP)
-    va.add_argument("--pairs", type=_positive_int, default=DEFAULT_MAX_PAIRS,
+    va.add_argument("--pairs", type=positive_int, default=DEFAULT_MAX_PAIRS,
                     help=f"most frame pairs decoded for the photometric flow check (default: {DEFAULT_MAX_PAIRS})")
     va.add_argument("--no-lerobot", action="store_true",
                     help="skip opening the dataset with the stock LeRobotDataset (faster)")
@@ -142,12 +144,12 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     ins.add_argument("ref", metavar="REF", help=REF_HELP)
     ins.add_argument("--out", required=True, metavar="DIR", help="output folder (created if needed; files in it "
                                                                  "are overwritten)")
-    ins.add_argument("--frames", type=_positive_int, default=4, help="frames shown in frames.png (default: 4)")
-    ins.add_argument("--traces", type=_positive_int, default=3, help="episodes in ft_traces.png (default: 3)")
+    ins.add_argument("--frames", type=positive_int, default=4, help="frames shown in frames.png (default: 4)")
+    ins.add_argument("--traces", type=positive_int, default=3, help="episodes in ft_traces.png (default: 3)")
     ins.set_defaults(func=cmd_inspect)
 
 
-def _positive_int(text: str) -> int:
+def positive_int(text: str) -> int:
     try:
         value = int(text)
     except ValueError:

@@ -9,21 +9,12 @@ input raises ValueError.
 from __future__ import annotations
 
 import argparse
+
+from pipelines.argtypes import bounded, non_negative_int, positive_int
 import sys
 from typing import Any
 
 
-def _whole(low: int):
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"expected a whole number >= {low}, got {text}")
-        return value
-
-    return parse
 
 
 def cmd_bench_load(args) -> dict[str, Any]:
@@ -68,19 +59,19 @@ def add_bench_load(bench_subparsers, common: argparse.ArgumentParser) -> argpars
                     "content (with the misaligned partner's F/T and proprioception), on the same dataset in one "
                     "run, and their ratio. Without --dataset a temporary 128 px dataset is collected first.")
     p.add_argument("--dataset", default=None, metavar="DIR", help="a vt dataset (default: collect a temporary one)")
-    p.add_argument("--frames", type=_whole(1), default=None, help="samples per loader measurement (default: 1000)")
-    p.add_argument("--stock-frames", type=_whole(1), default=50, help="samples the stock path reads (default: 50)")
-    p.add_argument("--workers", type=_whole(0), default=0,
+    p.add_argument("--frames", type=positive_int, default=None, help="samples per loader measurement (default: 1000)")
+    p.add_argument("--stock-frames", type=positive_int, default=50, help="samples the stock path reads (default: 50)")
+    p.add_argument("--workers", type=non_negative_int, default=0,
                    help="also measure a spawn DataLoader with this many workers (default: 0, none)")
-    p.add_argument("--batch-size", type=_whole(1), default=32, help="DataLoader batch size (default: 32)")
+    p.add_argument("--batch-size", type=positive_int, default=32, help="DataLoader batch size (default: 32)")
     p.add_argument("--cache-mb", type=float, default=None, help="decoded-episode cache per process (default: 512)")
-    p.add_argument("--block-episodes", type=_whole(1), default=4,
+    p.add_argument("--block-episodes", type=positive_int, default=4,
                    help="episodes per shuffled block of EpisodeBlockSampler (default: 4)")
     p.add_argument("--stock-method", choices=sorted(STOCK_METHODS), default="getitem+rows",
                    help="how stock gets the partner's and next frame's state and F/T (default: getitem+rows)")
-    p.add_argument("--seed", type=_whole(0), default=0)
-    p.add_argument("--image-size", type=_whole(8), default=128, help="temporary dataset: pixels (default: 128)")
-    p.add_argument("--episodes", type=_whole(1), default=4, help="temporary dataset: episodes (default: 4)")
-    p.add_argument("--max-steps", type=_whole(2), default=250, help="temporary dataset: steps at most (default: 250)")
+    p.add_argument("--seed", type=non_negative_int, default=0)
+    p.add_argument("--image-size", type=bounded(int, 8, False, "a whole number >= 8"), default=128, help="temporary dataset: pixels (default: 128)")
+    p.add_argument("--episodes", type=positive_int, default=4, help="temporary dataset: episodes (default: 4)")
+    p.add_argument("--max-steps", type=bounded(int, 2, False, "a whole number >= 2"), default=250, help="temporary dataset: steps at most (default: 250)")
     p.set_defaults(func=cmd_bench_load)
     return p

@@ -9,6 +9,8 @@ holds a policy already, a resume with other settings) raises ValueError before a
 from __future__ import annotations
 
 import argparse
+
+from pipelines.argtypes import non_negative_int, number, positive_int
 from typing import Any
 
 TRAIN_DESCRIPTION = """\
@@ -35,31 +37,10 @@ the bare env's steps/s (same cell and image size, random actions, same VecEnv ki
 alternately in one run after a warm-up; medians of --repeats runs and their ratio (target >= 0.75)."""
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text}")
-    return value
 
 
-def _non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
-    return value
 
 
-def _float(text: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
 
 
 def _image_size(encoder, given: int | None) -> int:
@@ -136,29 +117,29 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="representation checkpoint directory (`vt train-repr --out`), NAME@VERSION of the local "
                         "model store, or none (privileged state)")
     p.add_argument("--peg", type=peg, default="square", help=f"one of {', '.join(PEG_SHAPES)} (default: square)")
-    p.add_argument("--episodes", type=_positive_int, required=True,
+    p.add_argument("--episodes", type=positive_int, required=True,
                    help="training episodes (whole updates run until at least this many finished)")
-    p.add_argument("--seed", type=_non_negative_int, default=0, help="seed (default: 0)")
+    p.add_argument("--seed", type=non_negative_int, default=0, help="seed (default: 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    p.add_argument("--envs", type=_positive_int, default=1,
+    p.add_argument("--envs", type=positive_int, default=1,
                    help="parallel environments (>1: subprocesses, each with its own encoder copy; default: 1)")
-    p.add_argument("--max-steps", type=_positive_int, default=500, help="episode time limit, 20 Hz steps (default: 500)")
-    p.add_argument("--image-size", type=_positive_int, default=None,
+    p.add_argument("--max-steps", type=positive_int, default=500, help="episode time limit, 20 Hz steps (default: 500)")
+    p.add_argument("--image-size", type=positive_int, default=None,
                    help="cell image pixels (default: the encoder's; must equal it; none: 32)")
-    p.add_argument("--clearance-mm", type=_float, default=2.0, help="hole clearance (default: 2.0)")
-    p.add_argument("--steps-per-update", type=_positive_int, default=2048, help="env steps per TRPO update (default: 2048)")
-    p.add_argument("--batch-size", type=_positive_int, default=128, help="critic minibatch (default: 128)")
-    p.add_argument("--target-kl", type=_float, default=0.01, help="TRPO trust region (default: 0.01)")
-    p.add_argument("--critic-lr", type=_float, default=1e-3, help="critic Adam learning rate (default: 1e-3)")
-    p.add_argument("--log-std-init", type=_float, default=-0.5,
+    p.add_argument("--clearance-mm", type=number, default=2.0, help="hole clearance (default: 2.0)")
+    p.add_argument("--steps-per-update", type=positive_int, default=2048, help="env steps per TRPO update (default: 2048)")
+    p.add_argument("--batch-size", type=positive_int, default=128, help="critic minibatch (default: 128)")
+    p.add_argument("--target-kl", type=number, default=0.01, help="TRPO trust region (default: 0.01)")
+    p.add_argument("--critic-lr", type=number, default=1e-3, help="critic Adam learning rate (default: 1e-3)")
+    p.add_argument("--log-std-init", type=number, default=-0.5,
                    help="initial log std of the Gaussian policy, actions in [-1, 1] (default: -0.5)")
-    p.add_argument("--reward-scale", type=_float, default=0.1,
+    p.add_argument("--reward-scale", type=number, default=0.1,
                    help="reward multiplier for learning only (reported figures unscaled; default: 0.1)")
-    p.add_argument("--eval-every", type=_non_negative_int, default=0,
+    p.add_argument("--eval-every", type=non_negative_int, default=0,
                    help="evaluate every this many training episodes (default 0: a tenth of --episodes)")
-    p.add_argument("--eval-episodes", type=_non_negative_int, default=5,
+    p.add_argument("--eval-episodes", type=non_negative_int, default=5,
                    help="episodes per evaluation, deterministic and stochastic each (default: 5; 0: none)")
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: 1)")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--resume", action="store_true", help="continue the policy in --out")
     p.set_defaults(func=cmd_train_policy)
@@ -170,11 +151,11 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     b.add_argument("--encoder", default="none", metavar="MODEL|none",
                    help="representation checkpoint directory or NAME@VERSION, or none (default: none)")
     b.add_argument("--peg", type=peg, default="square")
-    b.add_argument("--image-size", type=_positive_int, default=None, help="default: the encoder's (none: 128)")
-    b.add_argument("--envs", type=_positive_int, default=1, help="environments on each side (default: 1)")
-    b.add_argument("--steps", type=_positive_int, default=1024, help="env steps per timed run (default: 1024)")
-    b.add_argument("--repeats", type=_positive_int, default=3, help="timed runs of each side (default: 3)")
-    b.add_argument("--max-steps", type=_positive_int, default=500)
-    b.add_argument("--threads", type=_positive_int, default=1, help="torch threads (default: 1)")
-    b.add_argument("--seed", type=_non_negative_int, default=0)
+    b.add_argument("--image-size", type=positive_int, default=None, help="default: the encoder's (none: 128)")
+    b.add_argument("--envs", type=positive_int, default=1, help="environments on each side (default: 1)")
+    b.add_argument("--steps", type=positive_int, default=1024, help="env steps per timed run (default: 1024)")
+    b.add_argument("--repeats", type=positive_int, default=3, help="timed runs of each side (default: 3)")
+    b.add_argument("--max-steps", type=positive_int, default=500)
+    b.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
+    b.add_argument("--seed", type=non_negative_int, default=0)
     b.set_defaults(func=cmd_bench_policy)

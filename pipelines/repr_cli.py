@@ -13,6 +13,8 @@ import argparse
 import os
 from typing import Any
 
+from pipelines.argtypes import positive_float, positive_int
+
 TRAIN_DESCRIPTION = """\
 Train the multimodal representation of Lee et al. (ICRA 2019) - RGB, depth, F/T and proprioception encoders
 fused into z, learned from optical flow, contact, alignment and end-effector prediction - on a vt dataset.
@@ -54,17 +56,6 @@ def _modalities(text: str) -> tuple[str, ...]:
     return parts
 
 
-def _positive(kind):
-    def parse(text: str):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a {kind.__name__} > 0, got {text!r}") from None
-        if not value > 0:
-            raise argparse.ArgumentTypeError(f"expected a {kind.__name__} > 0, got {text}")
-        return value
-
-    return parse
 
 
 def _rank() -> int:
@@ -139,22 +130,22 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     p.add_argument("--modalities", default=",".join(MODALITIES),
                    help=f"comma-separated subset of {','.join(MODALITIES)} (default: all)")
     p.add_argument("--fusion", default="poe", help=f"one of {', '.join(FUSIONS)} (default: poe)")
-    p.add_argument("--epochs", type=_positive(int), default=20, help="epochs in all, also when resuming (default: 20)")
-    p.add_argument("--batch-size", type=_positive(int), default=64, help="global batch (default: 64)")
-    p.add_argument("--image-size", type=_positive(int), default=None,
+    p.add_argument("--epochs", type=positive_int, default=20, help="epochs in all, also when resuming (default: 20)")
+    p.add_argument("--batch-size", type=positive_int, default=64, help="global batch (default: 64)")
+    p.add_argument("--image-size", type=positive_int, default=None,
                    help="model input pixels; images are resized when the dataset's differ (default: the dataset's)")
-    p.add_argument("--lr", type=_positive(float), default=1e-4, help="Adam learning rate (default: 1e-4)")
-    p.add_argument("--z-dim", type=_positive(int), default=128, help="representation size (default: 128)")
+    p.add_argument("--lr", type=positive_float, default=1e-4, help="Adam learning rate (default: 1e-4)")
+    p.add_argument("--z-dim", type=positive_int, default=128, help="representation size (default: 128)")
     p.add_argument("--val-fraction", type=float, default=0.2, help="episodes held out (default: 0.2)")
-    p.add_argument("--block-episodes", type=_positive(int), default=16,
+    p.add_argument("--block-episodes", type=positive_int, default=16,
                    help="episodes shuffled together into batches (default: 16)")
     p.add_argument("--seed", type=int, default=1234, help="default: 1234")
     p.add_argument("--resume", action="store_true", help="continue the checkpoint in --out")
-    p.add_argument("--nproc", type=_positive(int), default=1, help="data-parallel CPU processes (default: 1)")
+    p.add_argument("--nproc", type=positive_int, default=1, help="data-parallel CPU processes (default: 1)")
     p.add_argument("--device", default="cpu", help="cpu, cuda, cuda:N or auto (default: cpu)")
     p.add_argument("--num-workers", type=int, default=0,
                    help="DataLoader processes per rank (default: 0 = a loader thread; right for few cores)")
-    p.add_argument("--cache-mb", type=_positive(float), default=None,
+    p.add_argument("--cache-mb", type=positive_float, default=None,
                    help="decoded episodes kept in memory per process (default: half the available memory)")
     p.set_defaults(func=cmd_train_repr)
 
@@ -162,8 +153,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                               description=EVAL_DESCRIPTION, help="evaluate a representation on held-out frames")
     e.add_argument("--model", required=True, metavar="DIR", help="a checkpoint folder written by train-repr")
     e.add_argument("--dataset", required=True, metavar="REF", help="a vt dataset directory or NAME@VERSION")
-    e.add_argument("--batch-size", type=_positive(int), default=64)
-    e.add_argument("--max-frames", type=_positive(int), default=None, help="evaluate at most this many frames")
+    e.add_argument("--batch-size", type=positive_int, default=64)
+    e.add_argument("--max-frames", type=positive_int, default=None, help="evaluate at most this many frames")
     e.add_argument("--no-write", action="store_true", help="do not write MODEL/eval.json")
     e.set_defaults(func=cmd_eval_repr)
 
@@ -203,11 +194,11 @@ def add_bench_train(bench_subparsers, common: argparse.ArgumentParser) -> None:
                     "training with vt's loader against the same batches held in memory. Without --dataset a "
                     "temporary dataset is collected. Runs alternate; medians are reported.")
     b.add_argument("--dataset", default=None, metavar="REF", help="a vt dataset directory or NAME@VERSION")
-    b.add_argument("--batch-size", type=_positive(int), default=64)
-    b.add_argument("--image-size", type=_positive(int), default=128)
-    b.add_argument("--steps", type=_positive(int), default=8, help="training steps per run (default: 8)")
-    b.add_argument("--repeats", type=_positive(int), default=3, help="alternating runs per variant (default: 3)")
-    b.add_argument("--episodes", type=_positive(int), default=6, help="temporary dataset: episodes (default: 6)")
-    b.add_argument("--max-steps", type=_positive(int), default=120,
+    b.add_argument("--batch-size", type=positive_int, default=64)
+    b.add_argument("--image-size", type=positive_int, default=128)
+    b.add_argument("--steps", type=positive_int, default=8, help="training steps per run (default: 8)")
+    b.add_argument("--repeats", type=positive_int, default=3, help="alternating runs per variant (default: 3)")
+    b.add_argument("--episodes", type=positive_int, default=6, help="temporary dataset: episodes (default: 6)")
+    b.add_argument("--max-steps", type=positive_int, default=120,
                    help="temporary dataset: steps per episode (default: 120)")
     b.set_defaults(func=cmd_bench_train)
