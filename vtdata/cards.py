@@ -44,6 +44,19 @@ def _environment():
     )
 
 
+def card_identity(extra: dict, default_tags, default_name: str) -> tuple[list[str], Any, Any, Any, str]:
+    """(tags, repo_id, version, ref, name) of a card from the caller's `extra` (shared by every card kind)."""
+    tags = list(default_tags)
+    for tag in extra.get("tags") or []:
+        if tag not in tags:
+            tags.append(str(tag))
+    repo_id = extra.get("repo_id")
+    version = extra.get("version")
+    ref = extra.get("ref") or (f"hf:{repo_id}@{version}" if repo_id and version else None)
+    name = extra.get("name") or (repo_id.split("/")[-1] if repo_id else default_name)
+    return tags, repo_id, version, ref, name
+
+
 def _cell(value: Any) -> str:
     """Text for one Markdown table cell."""
     text = "" if value is None else str(value)
@@ -193,14 +206,7 @@ def render_dataset_card(dataset_dir: str | os.PathLike, extra: dict[str, Any] | 
     vt = info.get("vt")
 
     license_id = str(extra.get("license") or (vt.get("license") if isinstance(vt, dict) else None) or DEFAULT_LICENSE)
-    tags = list(DEFAULT_TAGS)
-    for tag in extra.get("tags") or []:
-        if tag not in tags:
-            tags.append(str(tag))
-    repo_id = extra.get("repo_id")
-    version = extra.get("version")
-    ref = extra.get("ref") or (f"hf:{repo_id}@{version}" if repo_id and version else None)
-    name = extra.get("name") or (repo_id.split("/")[-1] if repo_id else dataset_dir.name)
+    tags, repo_id, version, ref, name = card_identity(extra, DEFAULT_TAGS, dataset_dir.name)
     tasks = _tasks(dataset_dir)
 
     context = {

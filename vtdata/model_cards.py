@@ -12,7 +12,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from .cards import DEFAULT_LICENSE, LICENSE_TEXT, _cell, _environment, _number, _summary, _yaml_block
+from .cards import DEFAULT_LICENSE, LICENSE_TEXT, _cell, card_identity, _environment, _number, _summary, _yaml_block
 from .model_store import CARD_FILE, CHECKPOINT_FILE, EVAL_FILE, WEIGHTS_FILE, read_checkpoint, read_eval
 from .store import parse_ref
 
@@ -199,14 +199,7 @@ def render_model_card(directory: str | os.PathLike, extra: dict[str, Any] | None
     recorded = meta.get("files") if isinstance(meta.get("files"), dict) else {}
 
     license_id = str(extra.get("license") or DEFAULT_LICENSE)
-    tags = list(MODEL_TAGS)
-    for tag in extra.get("tags") or []:
-        if tag not in tags:
-            tags.append(str(tag))
-    repo_id = extra.get("repo_id")
-    version = extra.get("version")
-    ref = extra.get("ref") or (f"hf:{repo_id}@{version}" if repo_id and version else None)
-    name = extra.get("name") or (repo_id.split("/")[-1] if repo_id else directory.name)
+    tags, repo_id, version, ref, name = card_identity(extra, MODEL_TAGS, directory.name)
     hub_repo = _hub_dataset(dataset.get("reference"))
     modalities = [str(m) for m in config.get("modalities") or []]
     fusion = str(config.get("fusion"))
