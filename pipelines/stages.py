@@ -827,9 +827,18 @@ class PolicyEvalConfig:
     pegs: tuple[str, ...] = ()
     cross_peg: bool = False
     clearance_mm: float = 2.0
+    occlude: tuple[int, ...] = ()  # (START, END) policy steps with the camera blacked out, as --occlude
+    push_step: int = -1  # with push_force_n: a sideways push on the arm at this step, as --push
+    push_force_n: float = 0.0
 
     def __post_init__(self):
         from vtdata.cell.shapes import PEG_SHAPES
+
+        if self.occlude and (len(self.occlude) != 2 or not 0 <= self.occlude[0] < self.occlude[1]):
+            raise ValueError(f"occlude must be [START, END] steps with 0 <= START < END, got {list(self.occlude)!r}")
+        if (self.push_step >= 0) != (self.push_force_n != 0.0):
+            raise ValueError("push_step and push_force_n go together: give both (a step >= 0 and a force in N) or "
+                             "neither")
 
         if self.episodes < 1:
             raise ValueError(f"episodes must be a whole number >= 1, got {self.episodes!r}")
@@ -875,6 +884,10 @@ class EvalPolicy(_NeedsModule):
         pegs = list(ctx.config.pegs) or [trained.config.peg]
         options = {"clearance_mm": ctx.config.clearance_mm, "image_size": trained.config.image_size,
                    "max_steps": trained.config.max_steps}
+        if ctx.config.occlude:  # the cell's perturbations, as `vt eval --occlude / --push`
+            options["occlude"] = tuple(ctx.config.occlude)
+        if ctx.config.push_step >= 0:
+            options["push_step"], options["push_force"] = ctx.config.push_step, (0.0, ctx.config.push_force_n, 0.0)
         for peg in pegs:
             trained.check_cell(CellConfig(peg=peg, **options), cross_peg=ctx.config.cross_peg)
         bar = _bar(len(pegs) * ctx.config.episodes, ctx.name, ctx.progress)

@@ -308,3 +308,13 @@ def test_more_epochs_continue_the_shorter_training(story, tmp_path):
     assert record["status"] == "ok" and train["status"] == "ran"
     assert train["figures"]["resumed_from_epoch"] == 2 and train["figures"]["epochs"] == 3
     assert len((Path(train["output"]["path"]) / "metrics.jsonl").read_text().splitlines()) == 3
+
+
+def test_policy_eval_perturbations_are_validated():
+    from pipelines.stages import PolicyEvalConfig
+
+    assert PolicyEvalConfig(occlude=(40, 80), push_step=60, push_force_n=30.0).occlude == (40, 80)
+    with pytest.raises(ValueError, match="occlude"):
+        PolicyEvalConfig(occlude=(80, 40))
+    with pytest.raises(ValueError, match="push_step and push_force_n"):
+        PolicyEvalConfig(push_step=60)
