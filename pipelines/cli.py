@@ -18,6 +18,8 @@ import vtdata  # noqa: F401  (sets MUJOCO_GL before mujoco loads, registers the 
 from vtdata.cell.shapes import PEG_SHAPES
 from vtdata.policies import POLICY_NAMES
 
+from vtdata.files import json_default
+
 from pipelines.argtypes import non_negative_int, positive_float, positive_int
 
 class UsageError(Exception):
@@ -71,17 +73,9 @@ def push_spec(text: str) -> tuple[int, float]:
 # --- output -----------------------------------------------------------------------
 def _emit(args, result: dict[str, Any]) -> None:
     if getattr(args, "json", False):
-        print(json.dumps(result, default=_json_default))
+        print(json.dumps(result, default=json_default))
 
 
-def _json_default(value):
-    import numpy as np
-
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
 
 
 def _progress(total: int, desc: str, enabled: bool = True):

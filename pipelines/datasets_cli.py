@@ -231,22 +231,29 @@ def cmd_pull(args) -> dict[str, Any]:
 
 
 # --- listings --------------------------------------------------------------------------------------
-def cmd_datasets(args) -> dict[str, Any]:
-    from vtdata.store import IntegrityError, LocalStore
+def _listing(store, keys: tuple[str, ...], verify: bool) -> list[dict[str, Any]]:
+    """One row per stored version (the manifest's `keys`), with "verified" when asked (a store of either kind)."""
+    from vtdata.store import IntegrityError
 
-    store = LocalStore()
-    manifests = store.list()
     rows = []
-    for m in manifests:
-        row = {key: m.get(key) for key in ("name", "version", "total_episodes", "total_frames", "content_hash",
-                                            "created", "path", "codebase_version")}
-        if args.verify:
+    for m in store.list():
+        row = {key: m.get(key) for key in keys}
+        if verify:
             try:
                 store.verify(m["name"], m["version"])
                 row["verified"] = True
             except IntegrityError:
                 row["verified"] = False
         rows.append(row)
+    return rows
+
+
+def cmd_datasets(args) -> dict[str, Any]:
+    from vtdata.store import LocalStore
+
+    store = LocalStore()
+    rows = _listing(store, ("name", "version", "total_episodes", "total_frames", "content_hash", "created", "path",
+                            "codebase_version"), args.verify)
     if not rows:
         print(f"no datasets in the local store ({store.root}); add one with: vt push DIR NAME@VERSION")
     else:
@@ -264,21 +271,11 @@ def cmd_datasets(args) -> dict[str, Any]:
 
 def cmd_models(args) -> dict[str, Any]:
     from vtdata.model_store import ModelStore
-    from vtdata.store import IntegrityError
 
     store = ModelStore()
-    rows = []
-    for m in store.list():
-        row = {key: m.get(key) for key in ("name", "version", "epoch", "modalities", "fusion", "z_dim",
-                                            "image_size", "dataset_reference", "dataset_immutable_id",
-                                            "content_hash", "created", "path")}
-        if args.verify:
-            try:
-                store.verify(m["name"], m["version"])
-                row["verified"] = True
-            except IntegrityError:
-                row["verified"] = False
-        rows.append(row)
+    rows = _listing(store, ("name", "version", "epoch", "modalities", "fusion", "z_dim", "image_size",
+                            "dataset_reference", "dataset_immutable_id", "content_hash", "created", "path"),
+                    args.verify)
     if not rows:
         print(f"no models in the local store ({store.root}); add one with: vt push MODEL_DIR NAME@VERSION "
               "(MODEL_DIR: the output folder of vt train-repr)")

@@ -3,6 +3,7 @@
 - ``atomic_write(path, data)``: write bytes to a temporary file in the same folder, fsync, rename over
   `path`: a reader sees the old file or the new one, never half of one.
 - ``sha256(data)``: "sha256:<hex>", the form checkpoints record their files under.
+- ``json_default(value)``: ``json.dumps(..., default=json_default)`` for numpy scalars and arrays.
 - ``rng_state()`` / ``set_rng_state(state)``: torch, numpy and Python RNG states as tensors and plain
   values (loadable with ``torch.load(weights_only=True)``), so a resumed run draws what it would have.
 """
@@ -57,3 +58,11 @@ def set_rng_state(state: dict) -> None:
                          n["cached_gaussian"]))
     p = state["python"]
     random.setstate((p["version"], tuple(int(x) for x in p["state"].tolist()), p["gauss"]))
+
+
+def json_default(value):
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serializable: {type(value).__name__}")

@@ -311,9 +311,8 @@ def normalize_batch(batch: dict, stats: dict[str, tuple[torch.Tensor, torch.Tens
 def resize_batch(batch: dict, size: int) -> dict:
     """A shallow copy with rgb, depth, flow, flow_mask at size x size (unchanged when already so)."""
     out = dict(batch)
-    rgb = batch.get("rgb")
-    have = tuple((rgb if rgb is not None else batch.get("depth", batch.get("flow"))).shape[-2:]) \
-        if any(k in batch for k in ("rgb", "depth", "flow")) else (size, size)
+    image = next((batch[k] for k in ("rgb", "depth", "flow") if k in batch), None)
+    have = tuple(image.shape[-2:]) if image is not None else (size, size)
     if have == (size, size):
         return out
     if "rgb" in out:
@@ -481,11 +480,16 @@ class _Dist:
         if self.world > 1:
             torch.distributed.barrier()
 
-    def shard(self, indices: list[int]) -> list[int]:
-        """This rank's contiguous share of a global batch (the first ranks get the extra rows)."""
-        n, w, r = len(indices), self.world, self.rank
+    def rows(self, n: int) -> tuple[int, int]:
+        """[lo, hi): this rank's contiguous share of a global batch of n rows (the first ranks get the extra)."""
+        w, r = self.world, self.rank
         lo = r * (n // w) + min(r, n % w)
-        return indices[lo:lo + n // w + (1 if r < n % w else 0)]
+        return lo, lo + n // w + (1 if r < n % w else 0)
+
+    def shard(self, indices: list[int]) -> list[int]:
+        """This rank's share of a global batch of sample indices."""
+        lo, hi = self.rows(len(indices))
+        return indices[lo:hi]
 
 
 def _current_dist() -> _Dist:
@@ -595,8 +599,8 @@ def _denominator_keys(config: ModelConfig) -> tuple[str, ...]:
 
 
 def _global_terms(model: MultimodalModel, shard: dict | None, stats, config: ModelConfig, dist: _Dist,
-                  device, noise: tuple[torch.Tensor, torch.Tensor] | None) -> tuple[dict, torch.Tensor | None]:
-    """(this rank's loss terms as shares of the global batch mean, the global terms as one tensor)."""
+                  device, noise: tuple[torch.Tensor, torch.Tensor] | None) -> dict:
+    """This rank's loss terms as shares of the global batch mean (empty for an empty shard)."""
     keys = _denominator_keys(config)
     if shard is not None:
         den = loss_denominators(shard, config)
@@ -605,12 +609,11 @@ def _global_terms(model: MultimodalModel, shard: dict | None, stats, config: Mod
         local = torch.zeros(len(keys), dtype=torch.float64)
     total = dist.all_sum(local.clone())
     if shard is None:
-        return {}, None
+        return {}
     batch = prepare_batch(shard, stats, config, device)
     if noise is not None:
         batch["z_noise"], batch["z_noise_partner"] = (n.to(device) for n in noise)
-    terms = compute_losses(model(batch), batch, config, {k: total[i].to(device) for i, k in enumerate(keys)})
-    return terms, total
+    return compute_losses(model(batch), batch, config, {k: total[i].to(device) for i, k in enumerate(keys)})
 
 
 def _noise_for(config: ModelConfig, global_rows: int, lo: int, hi: int, training: bool):
@@ -632,13 +635,12 @@ def _run_epoch(model, samples, batches, stats, config: ModelConfig, dist: _Dist,
     sums = dict.fromkeys(term_names, 0.0)
     count = 0
     started = time.perf_counter()
-    for global_idx, shard_idx, shard in zip(batches, shards, iterate_batches(samples, shards, num_workers)):
-        lo = global_idx.index(shard_idx[0]) if shard_idx else 0
-        noise = _noise_for(config, len(global_idx), lo, lo + len(shard_idx), training)
+    for global_idx, shard in zip(batches, iterate_batches(samples, shards, num_workers)):
+        noise = _noise_for(config, len(global_idx), *dist.rows(len(global_idx)), training)
         if shard is not None and on_batch is not None:
             on_batch(epoch, shard)
         with torch.set_grad_enabled(training):
-            terms, _ = _global_terms(model, shard, stats, config, dist, device, noise)
+            terms = _global_terms(model, shard, stats, config, dist, device, noise)
         if training:
             optimizer.zero_grad(set_to_none=True)
             if terms:
@@ -949,8 +951,8 @@ class FrozenEncoder(nn.Module):
         missing = [k for k in keys if k not in batch]
         if missing:
             raise KeyError(f"observation lacks {missing}; the encoder was trained on {list(keys)}")
-        single = "rgb" in batch and batch["rgb"].dim() == 3 or "proprio" in batch and batch["proprio"].dim() == 1
         x = {k: torch.as_tensor(batch[k], dtype=torch.float32) for k in keys}
+        single = x[keys[0]].dim() == (3 if keys[0] in ("rgb", "depth") else 2 if keys[0] == "ft" else 1)
         if single:
             x = {k: v.unsqueeze(0) for k, v in x.items()}
         stats = {k: (getattr(self, f"{k}_mean"), getattr(self, f"{k}_std")) for k in STAT_KINDS

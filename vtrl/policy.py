@@ -72,6 +72,7 @@ import numpy as np
 
 from vtdata.cell.reward import OUTCOME_LABELS, reward_percent
 from vtdata.files import atomic_write as _atomic_write
+from vtdata.files import json_default
 from vtdata.files import rng_state as _rng_state
 from vtdata.files import set_rng_state as _set_rng_state
 from vtdata.files import sha256 as _sha256
@@ -207,15 +208,9 @@ def config_differences(stored: dict, current: dict) -> list[str]:
 
 
 def _jsonl(rows: list[dict]) -> bytes:
-    return "".join(json.dumps(r, default=_json_default) + "\n" for r in rows).encode("utf-8")
+    return "".join(json.dumps(r, default=json_default) + "\n" for r in rows).encode("utf-8")
 
 
-def _json_default(value):
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serializable: {type(value).__name__}")
 
 
 def _read_jsonl(path: Path) -> list[dict]:
@@ -796,7 +791,7 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
         "metrics": metrics,
         "files": files,
     }
-    _atomic_write(out / CHECKPOINT_FILE, (json.dumps(meta, indent=2, default=_json_default) + "\n").encode("utf-8"))
+    _atomic_write(out / CHECKPOINT_FILE, (json.dumps(meta, indent=2, default=json_default) + "\n").encode("utf-8"))
     from .policy_card import render_policy_card
 
     _atomic_write(out / CARD_FILE, render_policy_card(out).encode("utf-8"))
