@@ -406,3 +406,13 @@ def test_motion_mask_by_hand():
     flow[0, :, 1, 0] = torch.tensor([2.0, 0.0])  # moves but invalid
     valid = torch.tensor([[[[1.0, 1.0], [0.0, 1.0]]]])
     assert motion_mask(flow, valid).tolist() == [[[[1.0, 0.0], [0.0, 0.0]]]]
+
+
+def test_bad_device_is_named():
+    from vtmodels.train import _device
+
+    with pytest.raises(ValueError, match="'gpu0'.*cpu, cuda"):
+        _device("gpu0")
+    with pytest.raises(ValueError, match="'meta'"):
+        _device("meta")
+    assert _device("cpu").type == "cpu"
