@@ -316,3 +316,27 @@ def test_cli_inspect(dataset, tmp_path, capsys):
     assert "4 episodes, 80 frames" in capsys.readouterr().out
     with pytest.raises(ValueError):
         _run(["inspect", str(tmp_path / "missing"), "--out", str(tmp_path / "x")])
+
+
+def test_min_distance_partners_may_reach_past_max_shift_but_never_too_close(dataset, tmp_path):
+    from vtdata.merge import merge_datasets
+
+    far = tmp_path / "far"
+    # 4 episodes of 20 frames with a 50 mm rule: many partners must come from beyond the 2..4 step range.
+    merge_datasets([dataset], far, alignment=AlignmentParams(min_shift=2, max_shift=4, seed=0,
+                                                            min_distance_mm=50.0))
+    report = validate_dataset(far, stock_load=False)
+    pairs = report.check("pairs")
+    shifts = np.abs(column_to_numpy(pa.concat_tables([pq.read_table(f) for f in _data_files(far)])
+                                    .column(schema.PARTNER_SHIFT)))
+    assert shifts.max() > 4  # the rule's documented fallback was used ...
+    assert pairs.status != "fail", pairs.detail  # ... and is not an error
+    assert pairs.numbers["closer_than_min_distance"] == 0 and "min distance 50 mm" in pairs.detail
+    # partners moved two steps from their frames (at most 2 cm away) break the guarantee: named
+    first = _data_files(far)[0]
+    n = pq.read_table(first).num_rows
+    step = np.where(np.arange(n) < n - 2, 2, -2)
+    _rewrite(first, schema.PARTNER, lambda p, t: np.asarray(t.column("index")).reshape(p.shape) + step.reshape(p.shape))
+    _rewrite(first, schema.PARTNER_SHIFT, lambda s, t: step.reshape(s.shape))
+    pairs = validate_dataset(far, stock_load=False).check("pairs")
+    assert pairs.status == "fail" and "closer than min_distance_mm 50" in pairs.detail, pairs.detail

@@ -454,8 +454,8 @@ def _schema(ctx: _Context) -> Check:
     if size is None:
         return Check("schema", "fail", f"no {schema.RGB} feature with a shape and no vt.config.image_size: "
                                        f"cannot tell the image size")
-    expected = schema.features(size)
     found = info["features"]
+    expected = schema.features(size, schema.tactile_size_of(found) if isinstance(found, dict) else None)
     problems, missing, wrong = [], [], []
     for key, spec in expected.items():
         have = found.get(key)
@@ -916,7 +916,19 @@ def _pairs(ctx: _Context) -> Check:
     problems = []
     outside = has & ((partner < starts[pos]) | (partner >= ends[pos]))
     mismatch = has & (partner != index + shift)
-    bad_shift = has & ((np.abs(shift) < lo) | (np.abs(shift) > hi))
+    min_mm = float(params.get("min_distance_mm") or 0.0)
+    too_close = np.zeros_like(has)
+    if min_mm > 0:
+        # The min-distance rule (AlignmentParams) may reach past max_shift for a far-enough partner, and may
+        # leave a frame without one; what it guarantees is the distance.
+        bad_shift = has & (np.abs(shift) < lo)
+        tips = ctx.arrays[schema.STATE].reshape(n, -1)[:, :3].astype(np.float64)
+        safe = np.where(has, partner, 0)
+        too_close = has & (np.linalg.norm(tips[safe] - tips, axis=1) < min_mm / 1000.0 - 1e-6)
+        if too_close.any():
+            problems.append(f"{int(too_close.sum())} partners closer than min_distance_mm {min_mm:g}")
+    else:
+        bad_shift = has & ((np.abs(shift) < lo) | (np.abs(shift) > hi))
     bad_none = (partner < -1) | (~has & (shift != 0))
     if outside.any():
         problems.append(f"{int(outside.sum())} partners outside their frame's episode")
@@ -928,12 +940,13 @@ def _pairs(ctx: _Context) -> Check:
         problems.append(f"{int(bad_none.sum())} frames with an invalid 'no partner' entry")
     # A frame may lack a partner only when no frame of its episode is >= min_shift away.
     room = np.maximum(frame, lengths[pos] - 1 - frame)
-    unexplained = ~has & (room >= lo)
+    unexplained = ~has & (room >= lo) & (min_mm <= 0)
     share = float(has.mean()) if n else 0.0
     numbers = {"frames": int(n), "with_partner": int(has.sum()), "share": share, "min_shift": lo, "max_shift": hi,
                "params_recorded": recorded, "outside_episode": int(outside.sum()),
                "index_mismatch": int(mismatch.sum()),
                "shift_out_of_range": int(bad_shift.sum()), "missing_without_reason": int(unexplained.sum()),
+               "min_distance_mm": min_mm, "closer_than_min_distance": int(too_close.sum()),
                "aligned": int(has.sum()), "misaligned": int(has.sum())}
     status = "ok"
     if share < PAIRS_MIN_SHARE:
@@ -944,7 +957,8 @@ def _pairs(ctx: _Context) -> Check:
             status = "warn"
     shifts = np.abs(shift[has])
     span = f"{int(shifts.min())}..{int(shifts.max())}" if shifts.size else "-"
-    recorded_text = f"recorded {lo}..{hi}" + ("" if recorded else ", defaults: not in info.json")
+    recorded_text = f"recorded {lo}..{hi}" + (f", min distance {min_mm:g} mm" if min_mm > 0 else "") + \
+        ("" if recorded else ", defaults: not in info.json")
     head = f"{int(has.sum())}/{n} frames ({share:.0%}) have a misaligned partner (expected >= {PAIRS_MIN_SHARE:.0%})"
     note = _unreadable_note(ctx)
     if problems:
