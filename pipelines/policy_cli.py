@@ -66,7 +66,8 @@ def cmd_train_policy(args) -> dict[str, Any]:
         peg=args.peg, episodes=args.episodes, seed=args.seed, envs=args.envs, max_steps=args.max_steps,
         image_size=image_size, clearance_mm=args.clearance_mm, steps_per_update=args.steps_per_update,
         batch_size=args.batch_size, target_kl=args.target_kl, learning_rate=args.critic_lr,
-        log_std_init=args.log_std_init, reward_scale=args.reward_scale, eval_every=args.eval_every,
+        log_std_init=args.log_std_init, reward_scale=args.reward_scale, z_norm_steps=args.z_norm_steps,
+        eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device)
     result = train_policy(args.encoder, args.out, config, resume=args.resume, progress=not args.quiet)
     m = result["metrics"] or {}
@@ -135,6 +136,9 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="initial log std of the Gaussian policy, actions in [-1, 1] (default: -0.5)")
     p.add_argument("--reward-scale", type=number, default=0.1,
                    help="reward multiplier for learning only (reported figures unscaled; default: 0.1)")
+    p.add_argument("--z-norm-steps", type=non_negative_int, default=1000,
+                   help="random-action env steps whose z standardize the policy's input per dimension (default: "
+                        "1000; 0: raw z)")
     p.add_argument("--eval-every", type=non_negative_int, default=0,
                    help="evaluate every this many training episodes (default 0: a tenth of --episodes)")
     p.add_argument("--eval-episodes", type=non_negative_int, default=5,

@@ -355,3 +355,32 @@ def test_push_and_pull_a_policy_through_the_hub(trained, hub, tmp_path, capsys):
     loaded = load_policy(copy)
     np.testing.assert_array_equal(
         loaded.policy.predict(trained["probe"], deterministic=True)[0], trained["live"]["predict"])
+
+
+def test_the_policy_sees_z_standardized_by_the_stored_random_action_statistics(trained, encoder_dir, tmp_path):
+    from vtrl.encoded_env import NORMALIZATION_FILE, EncoderFeatures
+    from vtrl.policy import load_policy, z_statistics
+
+    out = trained["out"]
+    stored = json.loads((out / "encoder" / NORMALIZATION_FILE).read_text())
+    assert stored["steps"] == _tiny().z_norm_steps and len(stored["mean"]) == 16
+    meta = json.loads((out / "checkpoint.json").read_text())
+    assert f"encoder/{NORMALIZATION_FILE}" in meta["files"]  # checked on load like the weights
+    # the statistics are those of the documented random-action rollout, recomputed here
+    raw = EncoderFeatures(encoder_dir)
+    env = PegInsertionEnv(image_size=32, max_steps=8)
+    again = z_statistics(raw, env, stored["steps"], 0)
+    np.testing.assert_allclose(again["mean"], stored["mean"], rtol=1e-6)
+    np.testing.assert_allclose(again["std"], stored["std"], rtol=1e-6)
+    # the loaded policy's features apply them: (z - mean) / std, clipped at 10
+    loaded = load_policy(out)
+    obs, _ = env.reset(seed=11)
+    z = raw(obs)
+    expected = np.clip((z - np.array(stored["mean"], np.float32)) / np.array(stored["std"], np.float32), -10, 10)
+    np.testing.assert_allclose(loaded.features(obs), expected, rtol=1e-5, atol=1e-6)
+    assert not np.allclose(loaded.features(obs), z)
+    env.close()
+    # z_norm_steps=0: the raw z, no file
+    plain = train_policy(encoder_dir, tmp_path / "plain", _tiny(episodes=1, z_norm_steps=0), progress=False)
+    assert not (Path(plain["out_dir"]) / "encoder" / NORMALIZATION_FILE).exists()
+    np.testing.assert_allclose(load_policy(plain["out_dir"]).features(obs), z, rtol=1e-6)

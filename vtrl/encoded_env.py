@@ -70,8 +70,10 @@ def observation_image_size(space: gym.spaces.Space) -> int | None:
     return None
 
 
-def check_encoder_for_space(config, space: gym.spaces.Space, where: str = "the env") -> None:
-    """EncoderMismatchError naming the modality / size and the fix, unless `space` can feed `config`."""
+def check_encoder_for_space(config, space: gym.spaces.Space, where: str = "the env",
+                            tactile_size: tuple[int, int] | None = None) -> None:
+    """EncoderMismatchError naming the modality / size and the fix, unless `space` can feed `config`
+    (`tactile_size`: the taxel rows and columns the encoder was trained on, when it uses tactile)."""
     if not isinstance(space, gym.spaces.Dict):
         raise EncoderMismatchError(f"{where} has a {type(space).__name__} observation; the encoder needs the cell's "
                                    f"dict observation (rgb, depth, ft, proprio): wrap the raw vt/PegInsertion-v0")
@@ -83,7 +85,8 @@ def check_encoder_for_space(config, space: gym.spaces.Space, where: str = "the e
             f"the encoder uses the modalit{'ies' if len(missing) > 1 else 'y'} {', '.join(map(repr, missing))} but "
             f"{where}'s observation has only {', '.join(map(repr, have))}; give the policy an encoder trained "
             f"without {', '.join(missing)} (`vt train-repr --modalities ...`) or an env that provides "
-            f"{'them' if len(missing) > 1 else 'it'}")
+            f"{'them' if len(missing) > 1 else 'it'}"
+            + (" (tactile: a cell made with tactile=True)" if "tactile" in missing else ""))
     if any(m in VISION for m in modalities):
         size = observation_image_size(space)
         if size != config.image_size:
@@ -93,7 +96,8 @@ def check_encoder_for_space(config, space: gym.spaces.Space, where: str = "the e
                 f"encoder trained at {size} px")
     for m in modalities:
         sub = space.spaces[m]
-        want = {"ft": (32, 6), "proprio": (config.proprio_dim,)}.get(m)
+        want = {"ft": (32, 6), "proprio": (config.proprio_dim,),
+                "tactile": (2, 3, *tactile_size) if tactile_size else None}.get(m)
         if want is not None and tuple(sub.shape) != want:
             raise EncoderMismatchError(f"{where}'s {m!r} observation is {tuple(sub.shape)}, the encoder needs {want}")
 
@@ -108,6 +112,8 @@ def as_encoder_batch(obs: dict, modalities) -> dict:
         x = torch.from_numpy(np.ascontiguousarray(obs[m]))
         if m == "rgb":
             x = x.permute(2, 0, 1).float().div_(255.0)
+        elif m == "tactile":
+            x = x.float()
         elif m == "depth":
             x = x.permute(2, 0, 1).float()
         else:
@@ -124,18 +130,41 @@ def as_encoder_batches(observations: list[dict], modalities) -> dict:
     return {m: torch.cat([p[m] for p in parts]) for m in modalities}
 
 
+NORMALIZATION_FILE = "z_normalization.json"
+Z_CLIP = 10.0
+
+
+def read_normalization(directory) -> dict | None:
+    """The z standardization stored next to an encoder copy (``z_normalization.json``), or None."""
+    import json
+    from pathlib import Path
+
+    path = Path(directory) / NORMALIZATION_FILE
+    if not path.is_file():
+        return None
+    d = json.loads(path.read_text(encoding="utf-8"))
+    return {"mean": np.asarray(d["mean"], np.float32), "std": np.asarray(d["std"], np.float32),
+            **{k: v for k, v in d.items() if k not in ("mean", "std")}}
+
+
 class EncoderFeatures:
     """The frozen encoder as a feature map: ``features(obs, info=None) -> z`` ((z_dim,) float32).
 
     `encoder` is a FrozenEncoder or the directory of a representation checkpoint (``vt train-repr --out``).
+    `normalization` ({"mean", "std"} arrays of z_dim): z is standardized, ``clip((z - mean) / std, +-10)``,
+    so the policy's Tanh MLP sees inputs of unit scale (raw z of a trained encoder has per-dimension means
+    up to about 10 and spreads of 0.2-3.5). When `encoder` is a directory holding ``z_normalization.json``
+    (a policy's encoder copy), that file is used unless `normalization` is given.
     """
 
     kind = "encoder"
 
-    def __init__(self, encoder, device: str = "cpu"):
+    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None):
         from vtmodels.train import FrozenEncoder
 
         if isinstance(encoder, (str, os.PathLike)):
+            if normalization is None:
+                normalization = read_normalization(encoder)
             encoder = FrozenEncoder(encoder)
         self.encoder = encoder.to(device)
         self.encoder.eval()
@@ -145,9 +174,21 @@ class EncoderFeatures:
         self.modalities = tuple(encoder.config.modalities)
         self.dim = int(encoder.z_dim)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
+        self.normalization = None
+        if normalization is not None:
+            self.set_normalization(normalization["mean"], normalization["std"])
+
+    def set_normalization(self, mean, std) -> None:
+        mean = np.asarray(mean, np.float32).reshape(-1)
+        std = np.asarray(std, np.float32).reshape(-1)
+        if mean.shape != (self.dim,) or std.shape != (self.dim,) or not np.all(std > 0):
+            raise ValueError(f"z normalization must be {self.dim} means and {self.dim} positive spreads, got "
+                             f"{mean.shape} / {std.shape}")
+        self.normalization = (mean, std)
 
     def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
-        check_encoder_for_space(self.config, space, where)
+        size = (self.encoder.metadata or {}).get("tactile_size")
+        check_encoder_for_space(self.config, space, where, tuple(size) if size else None)
 
     def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
         return self.batch([obs])[0]
@@ -157,11 +198,15 @@ class EncoderFeatures:
 
         with torch.no_grad():
             z = self.encoder(as_encoder_batches(observations, self.modalities))
-        return z.detach().cpu().numpy().astype(np.float32, copy=False)
+        z = z.detach().cpu().numpy().astype(np.float32, copy=False)
+        if self.normalization is not None:
+            mean, std = self.normalization
+            z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
+        return z
 
     def describe(self) -> dict[str, Any]:
         return {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.dim,
-                "image_size": int(self.config.image_size)}
+                "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
 
 
 class PrivilegedFeatures:

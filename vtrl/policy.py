@@ -77,7 +77,8 @@ from vtdata.files import rng_state as _rng_state
 from vtdata.files import set_rng_state as _set_rng_state
 from vtdata.files import sha256 as _sha256
 
-from .encoded_env import EncoderFeatures, PrivilegedFeatures, make_features, wrap_features
+from .encoded_env import (NORMALIZATION_FILE, EncoderFeatures, PrivilegedFeatures, make_features,
+                          read_normalization, wrap_features)
 
 FORMAT_VERSION = 1
 KIND = "policy"
@@ -122,7 +123,9 @@ class PolicyConfig:
     ``image_size`` must equal the encoder's (the cell renders at that size). ``steps_per_update``: env
     steps per TRPO update over all envs (sb3's n_steps is this / envs, rounded up). ``eval_every``: 0 means
     a tenth of ``episodes``. ``learning_rate`` is the critic's (Adam); the policy step is set by
-    ``target_kl``.
+    ``target_kl``. ``z_norm_steps``: env steps of uniformly random actions (seeded by ``seed``) whose z
+    give the per-dimension mean and spread that standardize z for the policy (0: raw z); ignored for the
+    privileged state.
     """
 
     peg: str = "square"
@@ -143,6 +146,9 @@ class PolicyConfig:
     cg_max_steps: int = 15
     log_std_init: float = -0.5
     reward_scale: float = 0.1
+    z_norm_steps: int = 1000
+    tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
+    tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
     eval_episodes: int = 5
     eval_seed: int = 1_000_003
@@ -156,10 +162,14 @@ class PolicyConfig:
             raise ValueError(f"unknown peg {self.peg!r}; choose one of: {', '.join(PEG_SHAPES)}")
         for name, low in (("episodes", 1), ("seed", 0), ("envs", 1), ("max_steps", 1), ("image_size", 16),
                           ("steps_per_update", 2), ("batch_size", 2), ("n_critic_updates", 1),
-                          ("cg_max_steps", 1), ("eval_every", 0), ("eval_episodes", 0), ("eval_seed", 0),
+                          ("cg_max_steps", 1), ("z_norm_steps", 0), ("eval_every", 0), ("eval_episodes", 0),
+                          ("eval_seed", 0),
                           ("threads", 1)):
             _whole(name, getattr(self, name), low)
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
+        object.__setattr__(self, "tactile_size", tuple(int(n) for n in self.tactile_size))
+        if not isinstance(self.tactile, bool):
+            raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
             raise ValueError(f"net_arch must be a non-empty list of layer widths >= 1, got {self.net_arch!r}")
         _number("gamma", self.gamma, 0.0, 1.0)
@@ -181,19 +191,37 @@ class PolicyConfig:
     def eval_interval(self) -> int:
         return self.eval_every or max(1, self.episodes // 10)
 
+    def sensor_options(self) -> dict[str, Any]:
+        """The cell options that give the policy's sensors (tactile pads), for evaluation cells too."""
+        return {"tactile": True, "tactile_size": tuple(self.tactile_size)} if self.tactile else {}
+
     def cell_options(self) -> dict[str, Any]:
         return {"peg": self.peg, "image_size": self.image_size, "max_steps": self.max_steps,
-                "clearance_mm": self.clearance_mm}
+                "clearance_mm": self.clearance_mm, **self.sensor_options()}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["net_arch"] = list(self.net_arch)
+        if self.tactile:
+            d["tactile_size"] = list(self.tactile_size)
+        else:  # policies without pads keep the dict (and the pipeline fingerprint) they always had
+            d.pop("tactile")
+            d.pop("tactile_size")
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "PolicyConfig":
         known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: (tuple(v) if k == "net_arch" else v) for k, v in d.items() if k in known})
+        return cls(**{k: (tuple(v) if k in ("net_arch", "tactile_size") else v) for k, v in d.items()
+                      if k in known})
+
+
+def with_encoder_sensors(config: PolicyConfig, features) -> PolicyConfig:
+    """`config` with the tactile pads an encoder that uses them was trained with (the cell must give them)."""
+    if isinstance(features, EncoderFeatures) and "tactile" in features.modalities:
+        size = (features.encoder.metadata or {}).get("tactile_size") or config.tactile_size
+        return dataclasses.replace(config, tactile=True, tactile_size=tuple(int(n) for n in size))
+    return config
 
 
 def config_differences(stored: dict, current: dict) -> list[str]:
@@ -316,6 +344,31 @@ def encoder_identity(directory: Path, reference: str | None = None) -> dict[str,
         "code_version": meta.get("code_version"),
         "copy": ENCODER_DIR,
     }
+
+
+def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[str, Any]:
+    """Per-dimension mean and spread of raw z over `steps` steps of uniformly random actions in `env` (a bare
+    cell), episodes reset with ``episode_seeds(seed + 7919, k)``; spreads are floored at 1e-3."""
+    from vtdata.seeding import episode_seeds
+
+    saved, features.normalization = features.normalization, None
+    rng = np.random.default_rng([int(seed), 7919])
+    zs, episode = [], 0
+    try:
+        obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
+        for _ in range(steps):
+            zs.append(features(obs))
+            obs, _r, terminated, truncated, _info = env.step(rng.uniform(-1.0, 1.0, 3) * env.config.max_displacement)
+            if terminated or truncated:
+                episode += 1
+                obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
+    finally:
+        features.normalization = saved
+    z = np.asarray(zs, np.float64)
+    return {"mean": z.mean(axis=0).astype(np.float32).tolist(),
+            "std": np.maximum(z.std(axis=0), 1e-3).astype(np.float32).tolist(),
+            "steps": int(steps), "episodes": episode + 1, "seed": int(seed),
+            "actions": "uniform in [-1, 1]^3 x max_displacement"}
 
 
 def _copy_encoder(src: Path, out: Path) -> None:
@@ -609,6 +662,9 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
     stored = read_policy_metadata(out) if has_checkpoint else None
     identity = encoder_identity(enc_dir, enc_ref) if enc_dir is not None else \
         {"kind": "privileged", **PrivilegedFeatures().describe()}
+    torch.set_num_threads(config.threads)
+    features = make_features(enc_dir)
+    config = with_encoder_sensors(config, features)
     if stored is not None:
         diffs = config_differences(stored["policy_config"], config.to_dict())
         if stored["encoder"]["kind"] != identity["kind"]:
@@ -621,8 +677,6 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         _verify(out, stored)
         identity = stored["encoder"]
 
-    torch.set_num_threads(config.threads)
-    features = make_features(enc_dir)
     if isinstance(features, EncoderFeatures) and features.config.image_size != config.image_size:
         raise ValueError(f"--image-size {config.image_size} differs from the encoder's {features.config.image_size} "
                          f"px (the policy would see images the encoder was not trained on): use --image-size "
@@ -645,6 +699,15 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
     out.mkdir(parents=True, exist_ok=True)
     if enc_dir is not None and stored is None:
         _copy_encoder(enc_dir, out)
+        if config.z_norm_steps:
+            stats = z_statistics(features, eval_env, config.z_norm_steps, config.seed)
+            _atomic_write(out / ENCODER_DIR / NORMALIZATION_FILE,
+                          (json.dumps(stats, indent=2) + "\n").encode("utf-8"))
+    if isinstance(features, EncoderFeatures):
+        stats = read_normalization(out / ENCODER_DIR)
+        features.normalization = None
+        if stats is not None:
+            features.set_normalization(stats["mean"], stats["std"])
     state = None
     if stored is not None:
         state = torch.load(out / STATE_FILE, weights_only=True)
@@ -752,8 +815,9 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
     if identity["kind"] == "encoder":
         from vtdata.model_store import file_sha256
 
-        for name in ENCODER_FILES:
-            files[f"{ENCODER_DIR}/{name}"] = file_sha256(out / ENCODER_DIR / name)
+        for name in (*ENCODER_FILES, NORMALIZATION_FILE):
+            if (out / ENCODER_DIR / name).is_file():
+                files[f"{ENCODER_DIR}/{name}"] = file_sha256(out / ENCODER_DIR / name)
     _atomic_write(out / WEIGHTS_FILE, weights)
     _atomic_write(out / SB3_FILE, sb3_bytes)
     _atomic_write(out / STATE_FILE, state_bytes)
