@@ -129,6 +129,7 @@ def cmd_eval(args) -> dict:
     if trained is not None:  # the cell the policy was trained in, unless asked otherwise
         options["image_size"] = trained.config.image_size if args.image_size is None else args.image_size
         options["max_steps"] = trained.config.max_steps
+        options.update(trained.config.sensor_options())
     elif args.image_size is not None:
         options["image_size"] = args.image_size
     if args.max_steps is not None:
@@ -217,6 +218,16 @@ def cmd_eval(args) -> dict:
 
 
 # --- vt collect / label / merge -----------------------------------------------------
+def _taxels(text: str) -> tuple[int, int]:
+    import argparse
+
+    try:
+        rows, cols = (int(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected ROWS,COLUMNS (two whole numbers, e.g. 16,16), got {text!r}")
+    return rows, cols
+
+
 def cmd_collect(args) -> dict:
     from pathlib import Path
 
@@ -228,6 +239,7 @@ def cmd_collect(args) -> dict:
             policy=args.policy, pegs=tuple(args.peg), episodes=args.episodes, seed=args.seed,
             first_episode=args.first_episode, heuristic_share=args.heuristic_share, max_steps=args.max_steps,
             clearance_mm=args.clearance_mm, image_size=args.image_size,
+            tactile=args.tactile, tactile_size=args.tactile_size, tactile_noise=args.tactile_noise,
             contact=ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n),
             alignment=AlignmentParams(min_shift=args.shift_min, max_shift=args.shift_max, seed=args.seed,
                                       min_distance_mm=args.min_distance_mm),
@@ -448,6 +460,12 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--max-steps", type=positive_int, default=250, help="steps per episode at most (default: 250)")
     co.add_argument("--clearance-mm", type=positive_float, default=2.0)
     co.add_argument("--image-size", type=positive_int, default=128)
+    co.add_argument("--tactile", action="store_true",
+                    help="tactile pads at the grasp: record observation.tactile (two taxel images per frame)")
+    co.add_argument("--tactile-size", type=_taxels, default=(16, 16), metavar="ROWS,COLUMNS",
+                    help="taxels per pad with --tactile (default: 16,16)")
+    co.add_argument("--tactile-noise", type=float, default=0.02, metavar="N",
+                    help="tactile noise, standard deviation per taxel in N (default: 0.02)")
     _label_args(co)
     co.set_defaults(func=cmd_collect)
 

@@ -120,15 +120,16 @@ def cmd_eval_repr(args) -> dict[str, Any]:
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
     """Add the `train-repr` and `eval-repr` subcommands to the `vt` parser."""
-    from vtmodels.model import FUSIONS, MODALITIES
+    from vtmodels.model import DEFAULT_MODALITIES, FUSIONS, MODALITIES
 
     p = subparsers.add_parser("train-repr", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
                               description=TRAIN_DESCRIPTION, help="train the self-supervised multimodal representation")
     p.add_argument("--dataset", required=True, metavar="REF",
                    help="a vt dataset directory or NAME@VERSION in the local store (`vt pull` Hub datasets first)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder for the checkpoint and metrics")
-    p.add_argument("--modalities", default=",".join(MODALITIES),
-                   help=f"comma-separated subset of {','.join(MODALITIES)} (default: all)")
+    p.add_argument("--modalities", default=",".join(DEFAULT_MODALITIES),
+                   help=f"comma-separated subset of {','.join(MODALITIES)} (default: {','.join(DEFAULT_MODALITIES)}, "
+                        f"the paper's; tactile needs a dataset collected with --tactile)")
     p.add_argument("--fusion", default="poe", help=f"one of {', '.join(FUSIONS)} (default: poe)")
     p.add_argument("--epochs", type=positive_int, default=20, help="epochs in all, also when resuming (default: 20)")
     p.add_argument("--batch-size", type=positive_int, default=64, help="global batch (default: 64)")

@@ -9,12 +9,12 @@ import torch.nn.functional as F
 from vtmodels.encoders import CausalConv1d, ForceTorqueEncoder
 from vtmodels.fusion import ConcatFusion, PoEFusion, product_of_experts
 from vtmodels.losses import compute_losses, flow_endpoint_error
-from vtmodels.model import MODALITIES, ModelConfig, MultimodalModel
+from vtmodels.model import DEFAULT_MODALITIES, ModelConfig, MultimodalModel
 
 torch.set_num_threads(1)
 
 CONFIGS = {
-    "all": MODALITIES,
+    "all": DEFAULT_MODALITIES,
     "vision": ("rgb", "depth"),
     "haptics": ("ft", "proprio"),
     "rgb": ("rgb",),
@@ -194,8 +194,9 @@ def test_switching_a_modality_off_removes_exactly_its_encoder(fusion):
     full = MultimodalModel(ModelConfig(fusion=fusion))
     counts = full.encoder_parameter_counts()
     total = n_params(full)
-    for m in MODALITIES:
-        reduced = MultimodalModel(ModelConfig(modalities=tuple(x for x in MODALITIES if x != m), fusion=fusion))
+    for m in DEFAULT_MODALITIES:
+        reduced = MultimodalModel(ModelConfig(modalities=tuple(x for x in DEFAULT_MODALITIES if x != m),
+                                              fusion=fusion))
         assert m not in reduced.encoders
         expected = counts[m]
         if m == "rgb":

@@ -63,6 +63,9 @@ class CollectConfig:
     max_steps: int = 250  # 20 Hz steps per episode at most (12.5 s)
     clearance_mm: float = 2.0
     image_size: int = 128
+    tactile: bool = False  # tactile pads at the grasp: observation.tactile (see vtdata.cell.env)
+    tactile_size: tuple[int, int] = (16, 16)  # taxels per pad (rows, columns)
+    tactile_noise: float = 0.02  # N
     contact: ContactParams = field(default_factory=ContactParams)
     alignment: AlignmentParams = field(default_factory=AlignmentParams)
 
@@ -85,6 +88,18 @@ class CollectConfig:
             raise ValueError(f"heuristic_share must be in [0, 1], got {self.heuristic_share!r}")
         if not (isinstance(self.max_steps, int) and 2 <= self.max_steps <= 5000):
             raise ValueError(f"max_steps must be a whole number in [2, 5000], got {self.max_steps!r}")
+        object.__setattr__(self, "tactile_size", tuple(self.tactile_size))
+        if self.tactile:  # the cell checks the values and names the field
+            from vtdata.cell.env import CellConfig
+
+            CellConfig(**self.cell_options(pegs[0]))
+        elif not isinstance(self.tactile, bool):
+            raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
+
+    @property
+    def tactile_taxels(self) -> tuple[int, int] | None:
+        """(rows, columns) of the tactile feature, None without tactile pads."""
+        return tuple(int(n) for n in self.tactile_size) if self.tactile else None
 
     @property
     def indices(self) -> range:
@@ -100,18 +115,28 @@ class CollectConfig:
         return peg, "heuristic" if draw < self.heuristic_share else "random"
 
     def cell_options(self, peg: str) -> dict:
-        return {"peg": peg, "clearance_mm": self.clearance_mm, "image_size": self.image_size,
-                "max_steps": self.max_steps}
+        options = {"peg": peg, "clearance_mm": self.clearance_mm, "image_size": self.image_size,
+                   "max_steps": self.max_steps}
+        if self.tactile:
+            options.update(tactile=True, tactile_size=tuple(self.tactile_size), tactile_noise=self.tactile_noise)
+        return options
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["pegs"] = list(self.pegs)
+        if self.tactile:
+            d["tactile_size"] = list(self.tactile_size)
+        else:  # collections without pads keep the dict (and so the pipeline fingerprint) they always had
+            for key in ("tactile", "tactile_size", "tactile_noise"):
+                d.pop(key)
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "CollectConfig":
         d = dict(d)
         d["pegs"] = tuple(d["pegs"])
+        if "tactile_size" in d:
+            d["tactile_size"] = tuple(d["tactile_size"])
         d["contact"] = ContactParams(**d["contact"])
         d["alignment"] = AlignmentParams(**d["alignment"])
         return cls(**d)
@@ -124,7 +149,8 @@ _envs: dict = {}
 def _env_for(config: CollectConfig, peg: str):
     from vtdata.cell.env import PegInsertionEnv
 
-    key = (peg, config.clearance_mm, config.image_size, config.max_steps)
+    key = (peg, config.clearance_mm, config.image_size, config.max_steps, config.tactile_taxels,
+           config.tactile_noise)
     if key not in _envs:
         _envs[key] = PegInsertionEnv(**config.cell_options(peg))
     return _envs[key]
@@ -142,7 +168,7 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
     intrinsics = renderer.intrinsics()
     cam_to_world = renderer.camera_to_world(env.data)
     bodies, poses = renderer.render_segmentation(env.data), env.body_poses()
-    columns: dict[str, list] = {key: [] for key in schema.features(config.image_size)}
+    columns: dict[str, list] = {key: [] for key in schema.features(config.image_size, config.tactile_taxels)}
     bound = env.config.max_displacement
     while True:
         action = np.clip(np.asarray(policy.act(obs, info), dtype=np.float64), -bound, bound)
@@ -171,6 +197,8 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
             schema.TRUTH_OUTCOME: np.array([Outcome[info["outcome"].upper()].value], np.int64),
             schema.POLICY: np.array([schema.POLICY_IDS[policy_name]], np.int64),
         }
+        if config.tactile:
+            frame[schema.TACTILE] = obs["tactile"]
         for key, value in frame.items():
             columns[key].append(value)
         obs, info, bodies, poses = next_obs, next_info, next_bodies, next_poses
@@ -191,7 +219,7 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
     # lerobot 0.6.1 runs an HF datasets map over every row to embed image bytes even
     # when a dataset has no image features (ours has videos only): about 7 ms a frame
     # of pure overhead. Skip it exactly when there is nothing to embed.
-    features = schema.shard_features(config.image_size)
+    features = schema.shard_features(config.image_size, config.tactile_taxels)
     if not any(f["dtype"] == "image" for f in features.values()):
         dataset_writer.embed_images = _no_images_to_embed
     dataset = LeRobotDataset.create(

@@ -58,6 +58,7 @@ _SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION,
 _DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
                "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
+TACTILE_KEYS = ("tactile", "tactile_partner")  # also in the samples of a dataset with observation.tactile
 
 
 def _required_features(height: int, width: int) -> dict[str, tuple[str, tuple | None]]:
@@ -89,11 +90,12 @@ class _Episode:
     """One episode decoded into memory."""
 
     __slots__ = ("ref", "index", "state", "ft", "action", "flow", "flow_mask", "contact", "partner",
-                 "ee_next", "rgb", "depth", "nbytes")
+                 "ee_next", "rgb", "depth", "tactile", "nbytes")
 
     def nbytes_total(self) -> int:
         return sum(getattr(self, k).nbytes for k in ("index", "state", "ft", "action", "flow", "flow_mask",
-                                                      "contact", "partner", "ee_next", "rgb", "depth"))
+                                                      "contact", "partner", "ee_next", "rgb", "depth", "tactile")
+                   if getattr(self, k, None) is not None)
 
 
 # uint8 -> float32 in [0, 1], computed by torch exactly as lerobot's reader computes it (x.float() / 255).
@@ -218,7 +220,10 @@ class TrainingSamples(Dataset):
     end-effector position in the same episode (the last frame: its own);
     ft_partner (32, 6) and proprio_partner (13,) of frame label.misaligned_partner
     (this frame's own where there is none); has_partner () 1/0 (all float32);
-    episode_index, index () int64.
+    episode_index, index () int64. A dataset with observation.tactile adds
+    tactile (2, 3, R, C) float32 N (pads, channels, taxel rows, columns) and
+    tactile_partner, the partner frame's (the touch stream is haptic: it goes
+    with F/T and proprioception in a misaligned pair).
     """
 
     def __init__(self, root: str | Path, episodes: Sequence[int] | None = None, *, image_size: int | None = None,
@@ -253,6 +258,8 @@ class TrainingSamples(Dataset):
         if not cache_mb > 0:
             raise ValueError(f"cache_mb must be > 0, got {cache_mb!r}")
         self.image_size = (height, width)
+        self.tactile_size = schema.tactile_size_of(features)
+        self._small_columns = _SMALL_COLUMNS + ((schema.TACTILE,) if self.tactile_size else ())
         self.fps = int(info["fps"])
         self.cache_bytes = int(cache_mb * 2**20)
         self.decode_threads = bool(decode_threads)
@@ -340,10 +347,11 @@ class TrainingSamples(Dataset):
         ep = self._episode(e)
         partner = int(ep.partner[t])
         if partner >= 0:
-            ft_p, state_p = self._frame_numeric(ep, partner)
+            ft_p, state_p, tactile_p = self._frame_numeric(ep, partner)
         else:
             ft_p, state_p = ep.ft[t], ep.state[t]
-        return {
+            tactile_p = ep.tactile[t] if ep.tactile is not None else None
+        sample = {
             "rgb": torch.from_numpy(_U8_TO_UNIT[ep.rgb[t]]),
             "depth": _t(ep.depth[t]),
             "ft": _t(ep.ft[t]),
@@ -359,6 +367,10 @@ class TrainingSamples(Dataset):
             "episode_index": torch.tensor(e, dtype=torch.int64),
             "index": torch.tensor(int(ep.index[t]), dtype=torch.int64),
         }
+        if ep.tactile is not None:
+            sample["tactile"] = _t(ep.tactile[t])
+            sample["tactile_partner"] = _t(tactile_p)
+        return sample
 
     # --- episodes ------------------------------------------------------------------
     def _episode(self, e: int) -> _Episode:
@@ -399,7 +411,7 @@ class TrainingSamples(Dataset):
         started = time.perf_counter()
         h, w = self.image_size
         n = ref.length
-        rows = self._read_rows(ref, _SMALL_COLUMNS)
+        rows = self._read_rows(ref, self._small_columns)
         ts = rows["timestamp"].reshape(n).astype(np.float64)
         (rgb_path, depth_path), (rgb_range, depth_range) = ref.video_paths, ref.video_ranges
         rgb_job = (_decode_rgb, rgb_path, rgb_range[0] + ts, rgb_range, self.video_backend)
@@ -426,6 +438,9 @@ class TrainingSamples(Dataset):
         ep.flow_mask = rows[schema.FLOW_MASK].reshape(n, h, w, 1)
         ep.contact = rows[schema.CONTACT_NEXT].reshape(n).astype(np.float32)
         ep.partner = rows[schema.PARTNER].reshape(n).astype(np.int64, copy=False)
+        ep.tactile = None
+        if self.tactile_size is not None:
+            ep.tactile = rows[schema.TACTILE].reshape(n, 2, 3, *self.tactile_size).astype(np.float32, copy=False)
         ee = ep.state[:, :3]
         ep.ee_next = np.concatenate([ee[1:], ee[-1:]]) if n else ee.copy()
         ep.rgb, ep.depth = rgb, depth
@@ -442,28 +457,33 @@ class TrainingSamples(Dataset):
         s["depth_seconds"] += depth_s
         return ep
 
-    def _frame_numeric(self, ep: _Episode, index: int) -> tuple[np.ndarray, np.ndarray]:
-        """(F/T window, state) of the frame with dataset index `index`."""
+    def _frame_numeric(self, ep: _Episode, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(F/T window, state, tactile or None) of the frame with dataset index `index`."""
         ref = ep.ref
         if ref.start <= index < ref.stop:
-            return ep.ft[index - ref.start], ep.state[index - ref.start]
+            i = index - ref.start
+            return ep.ft[i], ep.state[i], (ep.tactile[i] if ep.tactile is not None else None)
         pos = int(np.searchsorted(self._all_starts, index, side="right")) - 1
         other = self._refs[int(self._all_ids[pos])] if pos >= 0 else None
         if other is None or not other.start <= index < other.stop:
             raise DatasetError(f"{self.root}: episode {ref.episode_index} names partner frame {index}, which is in "
                                f"no episode; relabel the dataset with `vt label`")
+        i = index - other.start
         cached = self._cache.get(other.episode_index)
         if cached is not None:
-            return cached.ft[index - other.start], cached.state[index - other.start]
+            return cached.ft[i], cached.state[i], (cached.tactile[i] if cached.tactile is not None else None)
         light = self._light.get(other.episode_index)
         if light is None:
-            rows = self._read_rows(other, (schema.FORCE_TORQUE, schema.STATE))
+            columns = (schema.FORCE_TORQUE, schema.STATE) + ((schema.TACTILE,) if self.tactile_size else ())
+            rows = self._read_rows(other, columns)
+            tactile = rows[schema.TACTILE].reshape(other.length, 2, 3, *self.tactile_size).astype(
+                np.float32, copy=False) if self.tactile_size else None
             light = (rows[schema.FORCE_TORQUE].reshape(other.length, -1, 6).astype(np.float32, copy=False),
-                     rows[schema.STATE].reshape(other.length, -1).astype(np.float32, copy=False))
+                     rows[schema.STATE].reshape(other.length, -1).astype(np.float32, copy=False), tactile)
             self._light[other.episode_index] = light
             while len(self._light) > 16:
                 self._light.popitem(last=False)
-        return light[0][index - other.start], light[1][index - other.start]
+        return light[0][i], light[1][i], (light[2][i] if light[2] is not None else None)
 
     def cached_episodes(self) -> list[int]:
         """Episodes this process holds decoded, least recently used first."""

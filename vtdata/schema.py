@@ -27,6 +27,7 @@ RGB = f"observation.images.{CAMERA}"
 DEPTH = f"observation.images.{CAMERA}_depth"
 STATE = "observation.state"
 FORCE_TORQUE = "observation.force_torque"
+TACTILE = "observation.tactile"  # only in collections made with tactile pads (CollectConfig.tactile)
 ACTION = "action"
 REWARD = "next.reward"
 DONE = "next.done"
@@ -61,13 +62,38 @@ def task_sentence(peg: str) -> str:
 DENSE_LABELS = (FLOW, FLOW_MASK)
 
 
-def shard_features(image_size: int) -> dict[str, dict]:
+def shard_features(image_size: int, tactile_size: tuple[int, int] | None = None) -> dict[str, dict]:
     """The features a collection worker writes through lerobot: all but DENSE_LABELS."""
-    return {k: v for k, v in features(image_size).items() if k not in DENSE_LABELS}
+    return {k: v for k, v in features(image_size, tactile_size).items() if k not in DENSE_LABELS}
 
 
-def features(image_size: int) -> dict[str, dict]:
-    """LeRobot feature specs (dtype, shape, names, description) for images of image_size pixels."""
+def tactile_feature(tactile_size: tuple[int, int]) -> dict:
+    rows, cols = (int(n) for n in tactile_size)
+    return {"dtype": "float32", "shape": (2, 3, rows, cols), "names": ["pads", "channels", "rows", "columns"],
+            "description": "tactile pads at the grasp (left: tool +y, right: tool -y), each a touch_grid taxel "
+                           "array looking down the peg; channels: normal force, tangential force across the "
+                           "pad, tangential force towards the peg (N, pad frame), with noise"}
+
+
+def tactile_size_of(feature_specs: dict) -> tuple[int, int] | None:
+    """(rows, columns) of a dataset's tactile feature, None when it has none."""
+    spec = feature_specs.get(TACTILE)
+    if spec is None:
+        return None
+    shape = tuple(spec["shape"])
+    return int(shape[2]), int(shape[3])
+
+
+def features(image_size: int, tactile_size: tuple[int, int] | None = None) -> dict[str, dict]:
+    """LeRobot feature specs (dtype, shape, names, description) for images of image_size pixels, with the
+    tactile feature when tactile_size (rows, columns of taxels per pad) is given."""
+    out = _features(image_size)
+    if tactile_size is not None:
+        out[TACTILE] = tactile_feature(tactile_size)
+    return out
+
+
+def _features(image_size: int) -> dict[str, dict]:
     s = image_size
     assert len(STATE_NAMES) == PROPRIO_DIM
     return {

@@ -208,3 +208,44 @@ class ActionEncoder(nn.Module):
 
     def forward(self, action: torch.Tensor) -> torch.Tensor:
         return self.net(action)
+
+
+TACTILE_CHANNELS = (16, 32, 32)
+TACTILE_GRID = 4  # the shared CNN's map is pooled to this many rows and columns
+TACTILE_PAD_FEATURES = 64
+TACTILE_SCALE = 10.0  # N: taxel forces are squashed as tanh(f / 10 N) (a press of 10-80 N stays distinguishable)
+
+
+class TactileEncoder(nn.Module):
+    """Tactile encoder for the two pads (seed 002's design): one CNN shared by both pads, their features
+    concatenated, an MLP to ``2 * z_dim``.
+
+    Input (B, 2, 3, R, C): pads (left, right), channels (normal, tangential across, tangential towards the
+    peg), taxel rows, columns, in N. Per pad: ``tanh(x / TACTILE_SCALE)``, three 3x3 convs 3-16-32-32
+    (LeakyReLU; the second and third with stride 2), adaptive average pooling to 4 x 4, Linear 512 -> 64
+    with LeakyReLU; the two pads' 64 features concatenated (left first) -> Linear 128 -> 128 LeakyReLU ->
+    Linear 128 -> 2 z_dim. Any taxel resolution works with the same weights (the pooling); the pad order
+    matters (the right pad is the mirrored view, not the same view).
+    """
+
+    def __init__(self, z_dim: int = 128):
+        super().__init__()
+        self.z_dim = z_dim
+        layers, cin = [], 3
+        for i, cout in enumerate(TACTILE_CHANNELS):
+            layers += [nn.Conv2d(cin, cout, 3, stride=1 if i == 0 else 2, padding=1), _leaky()]
+            cin = cout
+        self.convs = nn.Sequential(*layers)
+        self.pad_out = nn.Sequential(nn.Linear(cin * TACTILE_GRID * TACTILE_GRID, TACTILE_PAD_FEATURES), _leaky())
+        self.out = nn.Sequential(nn.Linear(2 * TACTILE_PAD_FEATURES, 128), _leaky(), nn.Linear(128, 2 * z_dim))
+        init_weights(self)
+
+    def forward(self, tactile: torch.Tensor) -> torch.Tensor:
+        if tactile.dim() != 5 or tactile.shape[1] != 2 or tactile.shape[2] != 3:
+            raise ValueError(f"tactile must be (B, 2 pads, 3 channels, rows, columns), got shape "
+                             f"{tuple(tactile.shape)}")
+        b = tactile.shape[0]
+        x = torch.tanh(tactile.flatten(0, 1) / TACTILE_SCALE)  # (2B, 3, R, C): the pads share the CNN
+        x = F.adaptive_avg_pool2d(self.convs(x), TACTILE_GRID)
+        pads = self.pad_out(x.flatten(1)).reshape(b, 2 * TACTILE_PAD_FEATURES)
+        return self.out(pads)

@@ -12,6 +12,8 @@ key                  shape                meaning
 ``action``           (B, 3)               end-effector displacement (normalized); forward only
 ``ft_partner``       (B, 32, 6)           optional: F/T from another segment (misaligned pair)
 ``proprio_partner``  (B, 13)              optional: proprio from the same other sample
+``tactile``          (B, 2, 3, R, C)      tactile pads (N; the encoder squashes them), with "tactile" on
+``tactile_partner``  (B, 2, 3, R, C)      optional: tactile from the same other sample
 ``z_noise``          (B, z_dim)           optional: N(0, I) draw for the PoE sample (training)
 ``z_noise_partner``  (B, z_dim)           optional: the same for the misaligned pair's sample
 ===================  ===================  =====================================================
@@ -27,7 +29,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from .encoders import ActionEncoder, DepthEncoder, ForceTorqueEncoder, ImageEncoder, ProprioEncoder
+from .encoders import ActionEncoder, DepthEncoder, ForceTorqueEncoder, ImageEncoder, ProprioEncoder, TactileEncoder
 from .fusion import ConcatFusion, PoEFusion
 from .heads import (
     ActionConditionedFeature,
@@ -37,9 +39,10 @@ from .heads import (
     OpticalFlowDecoder,
 )
 
-MODALITIES = ("rgb", "depth", "ft", "proprio")
+MODALITIES = ("rgb", "depth", "ft", "proprio", "tactile")
+DEFAULT_MODALITIES = ("rgb", "depth", "ft", "proprio")  # the paper's; "tactile" needs a dataset with pads
 VISION = ("rgb", "depth")
-HAPTIC = ("ft", "proprio")
+HAPTIC = ("ft", "proprio", "tactile")
 FUSIONS = ("poe", "concat")
 
 
@@ -47,8 +50,9 @@ FUSIONS = ("poe", "concat")
 class ModelConfig:
     """Model and loss configuration, validated on construction.
 
-    ``modalities`` is any non-empty subset of ("rgb", "depth", "ft", "proprio"); it is stored in that
-    canonical order. ``fusion`` is "poe" (Product of Experts with an N(0, I) prior; the default) or
+    ``modalities`` is any non-empty subset of ("rgb", "depth", "ft", "proprio", "tactile") (default: the
+    first four, the paper's); it is stored in that canonical order. "tactile" is haptic: it goes with F/T
+    and proprioception in the misaligned pair. ``fusion`` is "poe" (Product of Experts with an N(0, I) prior; the default) or
     "concat" (deterministic).
 
     Which heads and loss terms exist depends on the modalities:
@@ -69,7 +73,7 @@ class ModelConfig:
     MSE 1, KL 0.05.
     """
 
-    modalities: tuple[str, ...] = MODALITIES
+    modalities: tuple[str, ...] = DEFAULT_MODALITIES
     fusion: str = "poe"
     z_dim: int = 128
     image_size: int = 128
@@ -134,6 +138,8 @@ def _build_encoder(name: str, config: ModelConfig) -> nn.Module:
         return ForceTorqueEncoder(config.z_dim)
     if name == "proprio":
         return ProprioEncoder(config.z_dim, config.proprio_dim)
+    if name == "tactile":
+        return TactileEncoder(config.z_dim)
     raise ValueError(name)
 
 

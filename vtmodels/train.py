@@ -221,6 +221,12 @@ def dataset_image_size(dataset) -> int:
     return int(shape[0])
 
 
+def schema_tactile_size(features: dict) -> tuple[int, int] | None:
+    from vtdata import schema
+
+    return schema.tactile_size_of(features)
+
+
 def check_dataset_for_model(dataset, config: ModelConfig) -> dict[str, Any]:
     """meta/info.json of `dataset` if it can feed `config`; else SchemaMismatchError naming what is missing.
 
@@ -235,9 +241,10 @@ def check_dataset_for_model(dataset, config: ModelConfig) -> dict[str, Any]:
     features = read_info(path).get("features") or {}
     needs: dict[str, str] = {}
     for modality, key in (("rgb", schema.RGB), ("depth", schema.DEPTH), ("ft", schema.FORCE_TORQUE),
-                          ("proprio", schema.STATE)):
+                          ("proprio", schema.STATE), ("tactile", schema.TACTILE)):
         if modality in config.modalities:
-            needs[key] = f"the {modality} modality"
+            needs[key] = f"the {modality} modality" + (
+                " (collect with `vt collect --tactile`)" if modality == "tactile" else "")
     if config.has_flow:
         needs[schema.FLOW] = needs[schema.FLOW_MASK] = "the optical-flow head (rgb on)"
     if config.has_alignment:
@@ -728,7 +735,7 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
     if has_checkpoint and not resume:
         raise CheckpointExistsError(f"{out} already holds a training checkpoint; pass resume=True (--resume) to "
                                     f"continue it or choose another output directory")
-    check_dataset_for_model(dataset, config.model)
+    dataset_features = check_dataset_for_model(dataset, config.model)["features"]
     path, immutable_id = resolve_dataset(dataset)
     parsed = _dataset_path(dataset)[1]
     reference = str(parsed) if parsed is not None else None
@@ -839,6 +846,8 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
                 "normalization": stats_lists,
                 "code_version": code_version(),
                 "dataset": {"path": str(path), "immutable_id": immutable_id, "reference": reference},
+                **({"tactile_size": list(schema_tactile_size(dataset_features))}
+                   if "tactile" in model_cfg.modalities else {}),
                 "split": {"train": [int(e) for e in train_eps], "val": [int(e) for e in val_eps],
                           "val_fraction": config.val_fraction, "seed": config.seed},
                 "world_size": dist.world,
@@ -957,7 +966,7 @@ class FrozenEncoder(nn.Module):
         if missing:
             raise KeyError(f"observation lacks {missing}; the encoder was trained on {list(keys)}")
         x = {k: torch.as_tensor(batch[k], dtype=torch.float32) for k in keys}
-        single = x[keys[0]].dim() == (3 if keys[0] in ("rgb", "depth") else 2 if keys[0] == "ft" else 1)
+        single = x[keys[0]].dim() == {"rgb": 3, "depth": 3, "ft": 2, "proprio": 1, "tactile": 4}[keys[0]]
         if single:
             x = {k: v.unsqueeze(0) for k, v in x.items()}
         stats = {k: (getattr(self, f"{k}_mean"), getattr(self, f"{k}_std")) for k in STAT_KINDS

@@ -60,6 +60,9 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     steps = max(steps, 2 * envs)
     config = PolicyConfig(peg=peg, episodes=1, seed=seed, envs=envs, max_steps=max_steps, image_size=image_size,
                           steps_per_update=steps, batch_size=min(128, steps), threads=threads, eval_episodes=0)
+    from .policy import with_encoder_sensors
+
+    config = with_encoder_sensors(config, features)
     options = config.cell_options()
     probe = make_cell(options)
     features.check(probe.observation_space, "the cell")

@@ -20,6 +20,11 @@ Observation (dict):
 - "proprio": (13,) float32, the peg tip in the world frame: position (m, 3),
   linear velocity (m/s, 3), orientation quaternion (w, x, y, z, 4), angular
   velocity (rad/s, 3).
+- "tactile" (only with tactile=True): (2, 3, rows, columns) float32, two taxel pads at the
+  grasp on either side of the peg's root, looking down the peg (MuJoCo's touch_grid sensor:
+  each taxel sums the peg's contact forces whose direction from the pad falls in it), channels
+  normal / tangential-across / tangential-towards the peg, N, with Gaussian noise; see
+  PegInsertionEnv.tactile_reading and vtdata.cell.scene.tactile_pad_frames.
 
 Reward: the paper's staged reward (vtdata.cell.reward). Termination: on
 completion (configurable) or on a simulation fault; truncation at max_steps.
@@ -105,6 +110,10 @@ class CellConfig:
     camera_pos: tuple[float, float, float] = (1.35, 1.15, 0.95)
     camera_target: tuple[float, float, float] = (0.45, 0.0, 0.30)
     camera_fovy: float = 45.0  # degrees
+    tactile: bool = False  # tactile pads at the grasp: observation "tactile"
+    tactile_size: tuple[int, int] = (16, 16)  # taxels per pad (rows, columns)
+    tactile_fov: tuple[float, float] = (30.0, 30.0)  # degrees, half-angles across / towards the peg
+    tactile_noise: float = 0.02  # N, standard deviation per taxel and channel
 
     def __post_init__(self):
         if self.peg not in PEG_SHAPES:
@@ -151,6 +160,19 @@ class CellConfig:
                 raise ValueError(f"occlude must be (start, end) steps with 0 <= start < end, got {self.occlude!r}")
         if self.push_step is not None and self.push_step < 0:
             raise ValueError(f"push_step must be >= 0 or None, got {self.push_step!r}")
+        if not (isinstance(self.tactile, bool)):
+            raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
+        if len(tuple(self.tactile_size)) != 2 or not all(
+                isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 64
+                for n in self.tactile_size):
+            raise ValueError(f"tactile_size must be (rows, columns), whole numbers in [1, 64], got "
+                             f"{self.tactile_size!r}")
+        if len(tuple(self.tactile_fov)) != 2 or not (0 < float(self.tactile_fov[0]) <= 180
+                                                     and 0 < float(self.tactile_fov[1]) <= 90):
+            raise ValueError(f"tactile_fov must be (across, towards) half-angles in degrees, in (0, 180] and "
+                             f"(0, 90], got {self.tactile_fov!r}")
+        if not (math.isfinite(self.tactile_noise) and self.tactile_noise >= 0):
+            raise ValueError(f"tactile_noise must be >= 0 (N), got {self.tactile_noise!r}")
         if len(self.push_force) != 3 or not all(math.isfinite(f) for f in self.push_force):
             raise ValueError(f"push_force must be 3 finite numbers (N), got {self.push_force!r}")
 
@@ -170,6 +192,8 @@ class CellConfig:
             image_size=self.image_size, camera_pos=tuple(self.camera_pos),
             camera_target=tuple(self.camera_target), camera_fovy=self.camera_fovy,
             timestep=1.0 / PHYSICS_HZ, peg_mass=self.peg_mass_kg, housing_mass=0.25,
+            tactile_size=tuple(int(n) for n in self.tactile_size) if self.tactile else None,
+            tactile_fov=tuple(float(v) for v in self.tactile_fov),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -206,12 +230,23 @@ class PegInsertionEnv(gym.Env):
         self.renderer = CameraRenderer(m, "front", cfg.image_size)
 
         s = cfg.image_size
-        self.observation_space = gym.spaces.Dict({
+        spaces = {
             "rgb": gym.spaces.Box(0, 255, (s, s, 3), np.uint8),
             "depth": gym.spaces.Box(0.0, MAX_DEPTH, (s, s, 1), np.float32),
             "ft": gym.spaces.Box(-np.inf, np.inf, (FT_WINDOW, 6), np.float32),
             "proprio": gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32),
-        })
+        }
+        self._tactile_view = None
+        if cfg.tactile:
+            rows, cols = (int(n) for n in cfg.tactile_size)
+            start = int(m.sensor("tactile_left").adr[0])
+            n = 3 * rows * cols
+            if int(m.sensor("tactile_right").adr[0]) != start + n:
+                raise RuntimeError("the tactile sensors' data are not contiguous")
+            self._tactile_view = self.data.sensordata[start:start + 2 * n]
+            self._tactile_shape = (2, 3, rows, cols)
+            spaces["tactile"] = gym.spaces.Box(-np.inf, np.inf, self._tactile_shape, np.float32)
+        self.observation_space = gym.spaces.Dict(spaces)
         d = cfg.max_displacement
         self.action_space = gym.spaces.Box(-d, d, (3,), np.float32)
         # Goals stay in this box (m, world): above the table, in front of the robot.
@@ -384,12 +419,28 @@ class PegInsertionEnv(gym.Env):
         if cfg.occlude is not None and cfg.occlude[0] <= self._step < cfg.occlude[1]:
             rgb = np.zeros_like(rgb)
             depth = np.zeros_like(depth)
-        return {
+        obs = {
             "rgb": rgb,
             "depth": depth[..., None],
             "ft": self._ft_window.astype(np.float32),
             "proprio": self._proprio().astype(np.float32),
         }
+        if self._tactile_view is not None:
+            obs["tactile"] = self.tactile_reading()
+        return obs
+
+    def tactile_reading(self, noise: bool = True) -> np.ndarray:
+        """(2, 3, rows, columns) float32: the left and right pads' taxel images now, channels normal force,
+        tangential force across the pad (x), tangential force towards the peg (y), in N, each the sum of the
+        peg's contact forces whose direction from the pad falls in the taxel (MuJoCo's touch_grid), in the
+        pad's frame; plus Gaussian noise of tactile_noise N (drawn from the env's generator) unless
+        noise=False."""
+        if self._tactile_view is None:
+            raise RuntimeError("this cell has no tactile pads: make it with tactile=True")
+        reading = self._tactile_view.reshape(self._tactile_shape).astype(np.float64)
+        if noise and self.config.tactile_noise > 0:
+            reading = reading + self.config.tactile_noise * self.np_random.standard_normal(reading.shape)
+        return reading.astype(np.float32)
 
     def _proprio(self) -> np.ndarray:
         m, d = self.model, self.data

@@ -63,6 +63,8 @@ class SceneSpec:
     timestep: float  # s
     peg_mass: float  # kg
     housing_mass: float  # kg
+    tactile_size: tuple[int, int] | None = None  # (rows, columns) of taxels per pad; None: no tactile pads
+    tactile_fov: tuple[float, float] = (30.0, 30.0)  # degrees, half-angles (across the pad, towards the peg)
 
 
 def _fmt(values) -> str:
@@ -77,6 +79,53 @@ def camera_xyaxes(pos, target) -> np.ndarray:
     x /= np.linalg.norm(x)
     y = np.cross(x, forward)
     return np.concatenate([x, y])
+
+
+TACTILE_PADS = ("left", "right")
+TACTILE_PAD_GAP = 0.005  # m, from the peg's side to the pad's sensing point
+TACTILE_TILT_DEG = 20.0  # the pads look down the peg, tilted this much towards its axis
+
+
+def tactile_pad_frames(spec: SceneSpec, geometry: PegGeometry, peg_top: float) -> dict[str, tuple]:
+    """Tool-frame (pos, quat w x y z) of the two pads' sensing frames.
+
+    The pads sit at the grasp, on either side of the peg's root (tool +y: "left", -y: "right"), and look
+    down the peg (a touch_grid sensor looks along its site's -z), tilted TACTILE_TILT_DEG towards the
+    axis. The right pad is the left one turned 180 degrees about the peg axis, so the two see a contact
+    distribution that is symmetric about the tool's xz plane as mirror images (columns reversed).
+    """
+    outline = geometry.outline()
+    a = float(np.max(outline[:, 1])) + TACTILE_PAD_GAP
+    half = math.radians(TACTILE_TILT_DEG) / 2
+    tilt = np.array([math.cos(half), -math.sin(half), 0.0, 0.0])  # about x, -z towards -y
+    turn = np.array([0.0, 0.0, 0.0, 1.0])  # 180 degrees about z
+    w1, x1, y1, z1 = turn
+    w2, x2, y2, z2 = tilt
+    right = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
+    a_right = -float(np.min(outline[:, 1])) + TACTILE_PAD_GAP
+    return {"left": ((0.0, a, peg_top), tuple(tilt)), "right": ((0.0, -a_right, peg_top), tuple(right))}
+
+
+def _add_tactile_pads(root: ET.Element, tool: ET.Element, spec: SceneSpec, geometry: PegGeometry,
+                      peg_top: float) -> None:
+    extension = root.find("extension")
+    if extension is None:
+        extension = ET.Element("extension")
+        root.insert(list(root).index(root.find("option")) + 1, extension)
+    ET.SubElement(extension, "plugin", plugin="mujoco.sensor.touch_grid")
+    for name, (pos, quat) in tactile_pad_frames(spec, geometry, peg_top).items():
+        ET.SubElement(tool, "site", name=f"tactile_{name}", pos=_fmt(pos), quat=_fmt(quat), size="0.002")
+
+
+def _add_tactile_sensors(sensor: ET.Element, spec: SceneSpec) -> None:
+    rows, cols = spec.tactile_size
+    for name in TACTILE_PADS:
+        plugin = ET.SubElement(sensor, "plugin", name=f"tactile_{name}", plugin="mujoco.sensor.touch_grid",
+                               objtype="site", objname=f"tactile_{name}")
+        for key, value in (("nchannel", "3"), ("size", f"{int(cols)} {int(rows)}"),
+                           ("fov", f"{spec.tactile_fov[0]:.6g} {spec.tactile_fov[1]:.6g}"), ("gamma", "0")):
+            ET.SubElement(plugin, "config", key=key, value=value)
 
 
 def _robot_tree() -> ET.Element:
@@ -163,6 +212,8 @@ def build_scene_xml(spec: SceneSpec) -> str:
     else:
         ET.SubElement(tool, "geom", type="mesh", mesh="peg_mesh", **peg_attrib)
     ET.SubElement(tool, "site", name="peg_tip", pos=_fmt([0, 0, peg_tip]), size="0.003")
+    if spec.tactile_size is not None:
+        _add_tactile_pads(root, tool, spec, geometry, peg_top)
 
     # --- the box with the hole ----------------------------------------------
     hole = geometry.outline(spec.clearance / 2)
@@ -192,6 +243,8 @@ def build_scene_xml(spec: SceneSpec) -> str:
     # Ground truth: how many contacts the tool (sensor housing, tool, peg) has with the box.
     ET.SubElement(sensor, "contact", name="tool_box_contact", subtree1="ft_housing", body2="box",
                   data="found", num="1")
+    if spec.tactile_size is not None:
+        _add_tactile_sensors(sensor, spec)
 
     ET.indent(root)
     return ET.tostring(root, encoding="unicode")
