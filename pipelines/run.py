@@ -259,7 +259,9 @@ def _resolve_inputs(cls, raw: Any, label: str, earlier: list[StageSpec]) -> dict
             continue
         if not isinstance(value, str):
             raise SpecError(f"{where}: expected a stage name, NAME@VERSION or a folder, got {value!r}")
-        if value in names:
+        if value in getattr(cls, "special_inputs", {}).get(slot, ()):
+            resolved[slot] = InputSpec(slot, kind, external=value)
+        elif value in names:
             if names[value].cls.output != kind:
                 raise SpecError(f"{where}: stage {value!r} makes a {names[value].cls.output}, {cls.kind} needs a "
                                 f"{kind} here")
@@ -272,10 +274,16 @@ def _resolve_inputs(cls, raw: Any, label: str, earlier: list[StageSpec]) -> dict
     return resolved
 
 
+# model inputs that name no checkpoint: the policy baselines (vt train-policy --encoder none / end-to-end)
+SPECIAL_MODELS = ("none", "end-to-end")
+
+
 def external_artifact(spec_input: InputSpec) -> Artifact:
     """The immutable id of an input that no stage of the spec makes: a store version or a folder."""
     text = spec_input.external
     path = Path(text).expanduser()
+    if spec_input.kind == "model" and text in SPECIAL_MODELS:
+        return Artifact("model", id=text, ref=text)
     if spec_input.kind == "model":
         from vtdata.model_store import ModelStore
 

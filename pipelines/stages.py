@@ -769,6 +769,8 @@ class TrainPolicy(_NeedsModule):
     needs = ("PolicyConfig", "train_policy")
     config_type = "vtrl.policy:PolicyConfig"
     inputs = {"model": "model"}
+    # inputs: {model: none}: the privileged-state baseline (no representation at all)
+    special_inputs = {"model": ("none",)}
     output = "policy"
     resumable = True
     unfingerprinted = ("threads", "device")
@@ -801,7 +803,7 @@ class TrainPolicy(_NeedsModule):
         resumed = (out / "checkpoint.json").is_file()
         if resumed:
             ctx.log(f"{ctx.name}: resuming the policy checkpoint in {out}")
-        result = train_policy(ctx.inputs["model"].path, out, ctx.config, resume=True, progress=ctx.progress)
+        result = train_policy(ctx.inputs["model"].locator, out, ctx.config, resume=True, progress=ctx.progress)
         m = result.get("metrics") or {}
         figures = {"updates": result["updates"], "episodes": result["episodes"], "timesteps": result["timesteps"],
                    "resumed": resumed, "peg": ctx.config.peg}
@@ -883,7 +885,7 @@ class EvalPolicy(_NeedsModule):
         trained = load_policy(directory)
         pegs = list(ctx.config.pegs) or [trained.config.peg]
         options = {"clearance_mm": ctx.config.clearance_mm, "image_size": trained.config.image_size,
-                   "max_steps": trained.config.max_steps}
+                   "max_steps": trained.config.max_steps, **trained.config.sensor_options()}
         if ctx.config.occlude:  # the cell's perturbations, as `vt eval --occlude / --push`
             options["occlude"] = tuple(ctx.config.occlude)
         if ctx.config.push_step >= 0:

@@ -116,13 +116,31 @@ def test_set_values_are_yaml_and_floats_fingerprint_like_ints(tmp_path):
 
 
 def test_shipped_specs_validate():
-    for name in ("quickstart", "paper", "ablation-modalities"):
+    for name in ("quickstart", "paper", "ablation-modalities", "transfer", "robustness", "tactile"):
         spec = load_spec(name)
         assert spec.name == name and spec.stages
     ablation = load_spec("ablation-modalities")
     assert [ablation.stage(s).config.model.modalities for s in ("repr-all", "repr-vision", "repr-haptic")] == \
         [("rgb", "depth", "ft", "proprio"), ("rgb", "depth"), ("ft", "proprio")]
     assert ablation.stage("repr-vision").config.epochs == ablation.stage("repr-all").config.epochs
+    # every arm gets the same TRPO budget; the no-representation arm names no model
+    policies = [ablation.stage(f"pol-{arm}") for arm in ("all", "vision", "haptic", "none")]
+    assert len({p.config for p in policies}) == 1
+    assert policies[-1].inputs["model"].external == "none" and policies[0].inputs["model"].stage == "repr-all"
+    tactile = load_spec("tactile")
+    assert tactile.stage("collect").config.tactile and tactile.stage("collect").config.tactile_size == (16, 16)
+    assert tactile.stage("pol-both").config == ablation.stage("pol-all").config  # the ablation's budget
+    assert tactile.stage("repr-both").config.model.modalities == ("rgb", "depth", "ft", "proprio", "tactile")
+
+
+def test_only_train_policy_takes_none_for_a_model():
+    base = {"name": "t", "stages": [{"name": "pol", "kind": "train-policy", "inputs": {"model": "none"}}]}
+    spec = spec_from_dict(base)
+    assert spec.stage("pol").inputs["model"].external == "none"
+    bad = {"name": "t", "stages": [{"name": "collect", "config": {"episodes": 1}},
+                                   {"name": "ev", "kind": "eval-repr", "inputs": {"model": "none"}}]}
+    with pytest.raises(SpecError, match="'none' is not an earlier stage"):
+        spec_from_dict(bad)
 
 
 # --- a run through a failure, a kill and the resumed rerun ---------------------------------------------------------
