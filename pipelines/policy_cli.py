@@ -47,8 +47,8 @@ def _image_size(encoder, given: int | None) -> int:
     from vtrl.policy import resolve_encoder
 
     enc_dir, _ = resolve_encoder(encoder)
-    if enc_dir is None:
-        return given or 32
+    if enc_dir is None:  # the privileged state ignores the images; the end-to-end encoder sees them
+        return given or (64 if str(encoder).strip().lower() == "end-to-end" else 32)
     from vtdata.model_store import read_checkpoint
 
     size = int((read_checkpoint(enc_dir).get("model_config") or {}).get("image_size") or 0)
@@ -103,6 +103,19 @@ def cmd_bench_policy(args) -> dict[str, Any]:
     return result
 
 
+def cmd_compare(args) -> dict[str, Any]:
+    from vtrl.experiments import compare
+
+    result = compare(args.run_dir, args.out)
+    for a in result["arms"]:
+        ev = a.get("eval") or {}
+        print(f"{a['stage']:<14} {a['representation']:<40} train reward {a['train_last50_reward_percent'] or 0:5.1f}%  "
+              + (f"eval completed {ev['completed']}/{ev['episodes']}, reward {ev['reward_percent_mean']:.1f}%"
+                 if ev else "not evaluated"))
+    print(f"wrote {args.out}/comparison.md, comparison.json, training_curves.png, outcomes.png")
+    return result
+
+
 def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None) -> None:
     """Add `train-policy` (and, given the bench subparsers, `bench policy`) to the `vt` parser."""
     from vtdata.cell.shapes import PEG_SHAPES
@@ -114,9 +127,11 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
 
     p = subparsers.add_parser("train-policy", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
                               description=TRAIN_DESCRIPTION, help="train a TRPO policy on a frozen representation")
-    p.add_argument("--encoder", required=True, metavar="MODEL|none",
+    p.add_argument("--encoder", required=True, metavar="MODEL|none|end-to-end",
                    help="representation checkpoint directory (`vt train-repr --out`), NAME@VERSION of the local "
-                        "model store, or none (privileged state)")
+                        "model store, none (privileged state: the upper bound) or end-to-end (the "
+                        "representation's architecture, untrained, learned by TRPO with the policy: the paper's "
+                        "comparison; slow, minutes per update on a CPU)")
     p.add_argument("--peg", type=peg, default="square", help=f"one of {', '.join(PEG_SHAPES)} (default: square)")
     p.add_argument("--episodes", type=positive_int, required=True,
                    help="training episodes (whole updates run until at least this many finished)")
@@ -147,6 +162,17 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     p.add_argument("--device", default="cpu", help="torch device (default: cpu)")
     p.add_argument("--resume", action="store_true", help="continue the policy in --out")
     p.set_defaults(func=cmd_train_policy)
+
+    c = subparsers.add_parser("compare", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
+                              help="table and plots of the policies of an experiment run (vt run)",
+                              description="Collect the policy arms of a `vt run` work directory (every train-policy "
+                                          "stage, its representation's held-out figures and its evaluation) into "
+                                          "comparison.md / comparison.json, training_curves.png and outcomes.png.",
+                              epilog="example:\n  vt run ablation-modalities\n"
+                                     "  vt compare runs/ablation-modalities --out results/ablation")
+    c.add_argument("run_dir", help="the --workdir of a `vt run` (e.g. runs/ablation-modalities)")
+    c.add_argument("--out", required=True, help="folder for comparison.md, comparison.json and the plots")
+    c.set_defaults(func=cmd_compare)
 
     if bench_subparsers is None:
         return

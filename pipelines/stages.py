@@ -769,8 +769,9 @@ class TrainPolicy(_NeedsModule):
     needs = ("PolicyConfig", "train_policy")
     config_type = "vtrl.policy:PolicyConfig"
     inputs = {"model": "model"}
-    # inputs: {model: none}: the privileged-state baseline (no representation at all)
-    special_inputs = {"model": ("none",)}
+    # inputs: {model: none}: the privileged-state baseline (no representation at all); {model: end-to-end}: the
+    # encoder trained by TRPO with the policy (the paper's comparison)
+    special_inputs = {"model": ("none", "end-to-end")}
     output = "policy"
     resumable = True
     unfingerprinted = ("threads", "device")

@@ -384,3 +384,51 @@ def test_the_policy_sees_z_standardized_by_the_stored_random_action_statistics(t
     plain = train_policy(encoder_dir, tmp_path / "plain", _tiny(episodes=1, z_norm_steps=0), progress=False)
     assert not (Path(plain["out_dir"]) / "encoder" / NORMALIZATION_FILE).exists()
     np.testing.assert_allclose(load_policy(plain["out_dir"]).features(obs), z, rtol=1e-6)
+
+
+def test_the_end_to_end_baseline_trains_its_encoder_and_reloads_exactly(tmp_path):
+    from vtrl.end_to_end import RawFeatures, trpo_class
+    from vtrl.policy import PolicyRunner
+
+    out = tmp_path / "e2e"
+    config = _tiny(episodes=1, max_steps=8, steps_per_update=16, batch_size=8, eval_episodes=0)
+    live = {}
+
+    def on_update(row, model):
+        live["extractor"] = {k: v.detach().clone() for k, v in model.policy.features_extractor.state_dict().items()}
+
+    torch.manual_seed(0)
+    first = {}
+
+    class Spy(trpo_class()):
+        def _setup_model(self):
+            super()._setup_model()
+            first.update({k: v.detach().clone() for k, v in self.policy.features_extractor.state_dict().items()})
+
+    import vtrl.end_to_end as e2e
+
+    saved = e2e._TRPO
+    e2e._TRPO = Spy
+    try:
+        result = train_policy("end-to-end", out, config, progress=False, on_update=on_update)
+    finally:
+        e2e._TRPO = saved
+    assert result["encoder"]["kind"] == "end-to-end" and result["updates"] >= 1
+    # the encoder is the policy's: TRPO changed the CNN's weights (a frozen encoder's never move)
+    conv = next(k for k in first if k.startswith("encoders.rgb") and k.endswith("weight"))
+    assert not torch.equal(first[conv], live["extractor"][conv])
+    meta = read_policy_metadata(out)
+    assert meta["encoder"]["kind"] == "end-to-end" and "encoder/model.safetensors" not in meta["files"]
+    loaded = load_policy(out)
+    assert isinstance(loaded.features, RawFeatures)
+    assert set(loaded.policy.observation_space.spaces) == {"rgb", "depth", "ft", "proprio"}
+    for k, v in loaded.policy.features_extractor.state_dict().items():
+        torch.testing.assert_close(v, live["extractor"][k], rtol=0, atol=0)
+    env = PegInsertionEnv(image_size=32, max_steps=8)
+    obs, info = env.reset(seed=4)
+    runner = PolicyRunner(loaded.policy, loaded.features, env.config.max_displacement)
+    a1 = runner.act(obs, info)
+    a2 = load_policy(out).runner(env).act(obs, info)
+    np.testing.assert_array_equal(a1, a2)
+    assert "end-to-end baseline" in (out / "README.md").read_text()
+    env.close()

@@ -30,8 +30,7 @@ cell):
   No image is rendered into it, but the cell still renders (its observation always has images); use a
   small ``image_size`` for speed.
 
-An end-to-end variant (the encoder trained together with the policy) is not provided: see the report in
-vtrl/policy.py's docstring.
+The end-to-end baseline (the encoder trained together with the policy) is vtrl.end_to_end.RawFeatures.
 """
 
 from __future__ import annotations
@@ -286,16 +285,23 @@ class PrivilegedState(gym.Wrapper):
 
 
 def make_features(encoder, device: str = "cpu"):
-    """EncoderFeatures for a checkpoint directory / FrozenEncoder, PrivilegedFeatures for None / "none"."""
+    """EncoderFeatures for a checkpoint directory / FrozenEncoder, PrivilegedFeatures for None / "none"; an
+    existing feature map (including vtrl.end_to_end.RawFeatures) as it is."""
+    from .end_to_end import RawFeatures
+
     if encoder is None or (isinstance(encoder, str) and encoder == "none"):
         return PrivilegedFeatures()
-    if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures)):
+    if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures, RawFeatures)):
         return encoder
     return EncoderFeatures(encoder, device)
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:
     """`env` wrapped so that its observation is `features` (EncodedObservation or PrivilegedState)."""
+    from .end_to_end import RawFeatures, RawObservation
+
     if isinstance(features, PrivilegedFeatures):
         return PrivilegedState(env)
+    if isinstance(features, RawFeatures):
+        return RawObservation(env, features)
     return EncodedObservation(env, features)

@@ -41,8 +41,9 @@ but not bit-identical to an uninterrupted one. Config fields other than ``episod
 ``eval_every`` and ``eval_episodes`` must match the checkpoint's, and the encoder's weights must be the
 same.
 
-Not done: an end-to-end variant (the encoder's weights trained by the policy gradient). It would need
-the images in the rollout buffer and TRPO's KL Hessian-vector products through the CNN.
+``encoder="end-to-end"``: the paper's end-to-end baseline (vtrl.end_to_end): the policy sees the raw
+observation and an encoder of the representation's architecture, randomly initialized, is part of the
+policy (``MultiInputPolicy`` with a features extractor) and is trained by TRPO with it.
 
 Threads: ``threads`` (default 1) torch threads in the trainer; with the sb3 reference's measurement
 (and the same seed) runs are bit-identical for a given thread count.
@@ -286,10 +287,14 @@ def _verify(directory: Path, meta: dict) -> None:
 
 
 # ------------------------------------------------------------------------------------------------ encoder
+def is_end_to_end(encoder) -> bool:
+    return isinstance(encoder, str) and encoder.strip().lower() == "end-to-end"
+
+
 def resolve_encoder(encoder) -> tuple[Path | None, str | None]:
     """(checkpoint directory, store reference or None) of --encoder: a directory, NAME@VERSION of the local
-    model store, or None / "none" (the privileged state)."""
-    if encoder is None or (isinstance(encoder, str) and encoder.strip().lower() == "none"):
+    model store, or None / "none" (the privileged state) / "end-to-end" (no checkpoint either)."""
+    if encoder is None or (isinstance(encoder, str) and encoder.strip().lower() in ("none", "end-to-end")):
         return None, None
     text = str(encoder)
     path = Path(text).expanduser()
@@ -315,7 +320,7 @@ def resolve_encoder(encoder) -> tuple[Path | None, str | None]:
                              f"`vt train-repr --out DIR`")
         return found
     raise ValueError(f"--encoder {text!r} is neither a representation checkpoint directory (`vt train-repr --out "
-                     f"DIR`), a NAME@VERSION of the local model store, nor 'none'")
+                     f"DIR`), a NAME@VERSION of the local model store, 'none' nor 'end-to-end'")
 
 
 def encoder_identity(directory: Path, reference: str | None = None) -> dict[str, Any]:
@@ -447,7 +452,9 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
     if config.envs == 1:
         return DummyVecEnv([functools.partial(make_training_env, options, features, config.seed, 0, 1, starts[0],
                                               config.reward_scale)])
-    spec = str(encoder_dir) if encoder_dir is not None else None
+    from .end_to_end import RawFeatures
+
+    spec = features if isinstance(features, RawFeatures) else (str(encoder_dir) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
                              config.reward_scale, 1) for j in range(config.envs)]
     return SubprocVecEnv(fns, start_method="spawn")
@@ -474,7 +481,11 @@ class PolicyRunner:
         import torch
 
         with torch.no_grad():
-            obs = torch.as_tensor(np.asarray(x, np.float32)[None], device=self.policy.device)
+            if isinstance(x, dict):  # the end-to-end policy's raw observation
+                obs = {k: torch.as_tensor(np.asarray(v, np.float32)[None], device=self.policy.device)
+                       for k, v in x.items()}
+            else:
+                obs = torch.as_tensor(np.asarray(x, np.float32)[None], device=self.policy.device)
             dist = self.policy.get_distribution(obs).distribution
             mean = dist.mean[0].cpu().numpy().astype(np.float64)
             if self.deterministic:
@@ -526,6 +537,10 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
     config = PolicyConfig.from_dict(meta["policy_config"])
     from sb3_contrib import TRPO
 
+    if meta["encoder"]["kind"] == "end-to-end":
+        from .end_to_end import trpo_class
+
+        TRPO = trpo_class()  # noqa: N806
     model = TRPO.load(directory / SB3_FILE, device=get_device(device))
     policy = model.policy
     policy.set_training_mode(False)
@@ -538,6 +553,10 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
         if features.config.image_size != config.image_size or features.dim != policy.observation_space.shape[0]:
             raise RuntimeError(f"{directory}: the copied encoder does not fit the policy (z {features.dim}, "
                                f"{features.config.image_size} px) - the checkpoint is inconsistent")
+    elif meta["encoder"]["kind"] == "end-to-end":
+        from .end_to_end import RawFeatures
+
+        features = RawFeatures(config.image_size)
     else:
         features = PrivilegedFeatures()
     return LoadedPolicy(directory, meta, config, policy, features)
@@ -660,15 +679,21 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         raise ValueError(f"--out {out} exists and is not a directory")
     enc_dir, enc_ref = resolve_encoder(encoder)
     stored = read_policy_metadata(out) if has_checkpoint else None
-    identity = encoder_identity(enc_dir, enc_ref) if enc_dir is not None else \
-        {"kind": "privileged", **PrivilegedFeatures().describe()}
     torch.set_num_threads(config.threads)
-    features = make_features(enc_dir)
+    if is_end_to_end(encoder):
+        from .end_to_end import RawFeatures
+
+        features = RawFeatures(config.image_size)
+        identity = features.describe()
+    else:
+        identity = encoder_identity(enc_dir, enc_ref) if enc_dir is not None else \
+            {"kind": "privileged", **PrivilegedFeatures().describe()}
+        features = make_features(enc_dir)
     config = with_encoder_sensors(config, features)
     if stored is not None:
         diffs = config_differences(stored["policy_config"], config.to_dict())
         if stored["encoder"]["kind"] != identity["kind"]:
-            diffs.append("encoder (privileged state vs frozen encoder)")
+            diffs.append(f"encoder ({stored['encoder']['kind']} in the checkpoint, {identity['kind']} now)")
         elif identity["kind"] == "encoder" and stored["encoder"]["weights_sha256"] != identity["weights_sha256"]:
             diffs.append("encoder weights (sha256)")
         if diffs:
@@ -716,8 +741,16 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
     try:
         policy_kwargs = dict(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
                              log_std_init=config.log_std_init)
+        policy_type = "MlpPolicy"
+        if identity["kind"] == "end-to-end":
+            from .end_to_end import policy_kwargs as e2e_kwargs
+            from .end_to_end import trpo_class
+
+            policy_type, policy_kwargs = "MultiInputPolicy", e2e_kwargs(config.image_size, config.net_arch,
+                                                                        config.log_std_init)
+            TRPO = trpo_class()
         if stored is None:
-            model = TRPO("MlpPolicy", venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
+            model = TRPO(policy_type, venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
                          batch_size=config.batch_size, gamma=config.gamma, gae_lambda=config.gae_lambda,
                          target_kl=config.target_kl, n_critic_updates=config.n_critic_updates,
                          cg_max_steps=config.cg_max_steps, policy_kwargs=policy_kwargs, seed=config.seed,
@@ -731,7 +764,7 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
             updates = int(stored["progress"]["updates"])
             episodes = _read_jsonl(out / EPISODES_FILE)[: int(stored["progress"]["episodes"])]
             evals = [e for e in _read_jsonl(out / EVAL_LOG_FILE) if e["update"] <= updates]
-        if features.dim != model.observation_space.shape[0]:
+        if isinstance(model.observation_space, gym.spaces.Box) and features.dim != model.observation_space.shape[0]:
             raise ValueError(f"the policy takes {model.observation_space.shape[0]}-d observations, the features are "
                              f"{features.dim}-d")
 
@@ -823,8 +856,8 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
     _atomic_write(out / STATE_FILE, state_bytes)
     _atomic_write(out / EPISODES_FILE, _jsonl(episodes))
     _atomic_write(out / EVAL_LOG_FILE, _jsonl(evals))
-    what = "privileged state" if identity["kind"] == "privileged" else \
-        f"frozen encoder z{identity['model_config'].get('z_dim')}"
+    what = {"privileged": "privileged state", "end-to-end": "end-to-end encoder (trained by TRPO)"}.get(
+        identity["kind"]) or f"frozen encoder z{identity['model_config'].get('z_dim')}"
     _plot_curve(episodes, evals, out / CURVE_FILE, f"TRPO, {config.peg} peg, {what}")
     recent = episodes[-50:]
     metrics = {
@@ -848,7 +881,8 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
         "image_size": config.image_size,
         "seed": config.seed,
         "encoder": identity,
-        "observation": {"dim": int(model.observation_space.shape[0]), "kind": identity["kind"]},
+        "observation": {"dim": int(model.observation_space.shape[0]) if model.observation_space.shape else
+                        {k: list(v.shape) for k, v in model.observation_space.spaces.items()}, "kind": identity["kind"]},
         "action": {"space": "[-1, 1]^3, times max_displacement (m)", "max_displacement": max_displacement},
         "code_version": code,
         "progress": {"updates": updates, "episodes": len(episodes), "timesteps": int(model.num_timesteps)},

@@ -50,9 +50,15 @@ def render_policy_card(directory: str | os.PathLike, extra: dict[str, Any] | Non
     name = extra.get("name") or directory.name
     license_id = extra.get("license", "mit")
     privileged = enc.get("kind") == "privileged"
+    end_to_end = enc.get("kind") == "end-to-end"
     if privileged:
         sees = ("the **privileged state** (25-d, simulator ground truth: the peg tip in the hole frame, the "
                 "controller goal, the tip's pose and velocities, the mean F/T): the upper-bound baseline")
+    elif end_to_end:
+        sees = (f"the raw observation ({', '.join(enc.get('modalities') or [])}; {enc.get('image_size')} px) through "
+                f"an encoder of the representation's architecture ({enc.get('fusion')} fusion, z of size "
+                f"{enc.get('z_dim')}) that TRPO trained together with the policy, from random weights: the "
+                f"paper's end-to-end baseline")
     else:
         mc = enc.get("model_config") or {}
         sees = (f"z = a **frozen** vision-and-touch encoder ({', '.join(mc.get('modalities') or [])}; "
@@ -93,6 +99,10 @@ def render_policy_card(directory: str | os.PathLike, extra: dict[str, Any] | Non
     if privileged:
         parts.append(_table([(row["name"], f"{row['size']} values, x {row['scale']:g}") for row in enc.get("layout") or []],
                             ("part", "size and scale")))
+    elif end_to_end:
+        parts.append(_table([("encoder", "trained with the policy (in model.safetensors, features_extractor.*)"),
+                             ("ft scale", enc.get("ft_scale")), ("proprio scale", enc.get("proprio_scale"))],
+                            ("", "")))
     else:
         parts.append(_table([
             ("source path", enc.get("source_path")),
