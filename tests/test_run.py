@@ -336,3 +336,34 @@ def test_policy_eval_perturbations_are_validated():
         PolicyEvalConfig(occlude=(80, 40))
     with pytest.raises(ValueError, match="push_step and push_force_n"):
         PolicyEvalConfig(push_step=60)
+
+
+def test_compare_tabulates_the_run_policies_from_their_records(story, tmp_path, capsys):
+    from pipelines.cli import main
+    import numpy as np
+
+    from vtrl.experiments import CompareError, compare
+
+    out = tmp_path / "cmp"
+    result = compare(story.workdir, out)
+    [arm] = result["arms"]
+    policy_dir = Path(runner.latest_manifest(story.workdir, "train-policy")["output"]["path"])
+    episodes = [json.loads(line) for line in (policy_dir / "episodes.jsonl").read_text().splitlines()]
+    ev = json.loads(Path(runner.latest_manifest(story.workdir, "eval")["output"]["path"]).read_text())["overall"]
+    assert arm["stage"] == "train-policy" and arm["encoder_stage"] == "train-repr"
+    assert arm["budget"]["episodes"] == len(episodes)
+    assert arm["train_last50_reward_percent"] == pytest.approx(np.mean([e["reward_percent"] for e in episodes[-50:]]))
+    assert {k: arm["eval"][k] for k in ("completed", "inserted", "touched", "failed")} == \
+        {k: ev[k] for k in ("completed", "inserted", "touched", "failed")}
+    assert sum(arm["eval"][k] for k in ("completed", "inserted", "touched", "failed")) == arm["eval"]["episodes"]
+    repr_eval = runner.latest_manifest(story.workdir, "eval-repr")["figures"]
+    assert arm["repr_eval"]["contact_accuracy"] == repr_eval["contact_accuracy"]
+    text = (out / "comparison.md").read_text()
+    assert "| train-policy | rgb+depth+ft+proprio (poe, z 16) |" in text and "about 77 % completed" in text
+    assert arm["dataset"]["immutable_id"] in text
+    for png in ("training_curves.png", "outcomes.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert main(["compare", str(story.workdir), "--out", str(tmp_path / "cli")]) == 0
+    assert "train-policy" in capsys.readouterr().out
+    with pytest.raises(CompareError, match="not a `vt run` work directory"):
+        compare(tmp_path, tmp_path / "x")

@@ -1,0 +1,237 @@
+"""`vt compare RUN_DIR --out DIR`: one table and two plots for an experiment run by `vt run`.
+
+For every train-policy stage of the run (the arms of an ablation) it collects what the run recorded:
+the representation the policy sat on (its modalities, or the privileged state), the held-out figures of
+that representation (its eval-repr stage, when the spec has one), the TRPO budget and the last training
+episodes, and the policy's evaluation in the cell (the eval stage whose input is that policy). It writes
+
+* ``comparison.md``   - the table, the exact versions (dataset reference and content id, encoder and
+  policy weights' sha256, git commit of the run) and the paper's figures to compare with;
+* ``comparison.json`` - the same numbers;
+* ``training_curves.png`` - reward % of the maximum against training episodes (mean of 25-episode windows),
+  one line per arm;
+* ``outcomes.png``    - the evaluation's outcome shares (completed / inserted / touched / failed) per arm.
+
+Only finished stages are read (the newest manifest of each stage); nothing is recomputed.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vtdata.cell.reward import OUTCOME_LABELS
+from vtdata.files import atomic_write
+
+# The paper's simulation results (Lee et al. 2019, Fig. 9, square peg, 1.2k episodes of 500 steps).
+PAPER = {"all modalities": "about 77 % completed", "vision only (rgb, depth)": "about 49 % completed",
+         "haptics only (ft, proprio)": "does not find the box"}
+OUTCOME_COLOURS = {"completed": "#2a9d8f", "inserted": "#8ab17d", "touched": "#e9c46a", "failed": "#e76f51"}
+WINDOW = 25
+
+
+class CompareError(ValueError):
+    """A run directory without the stages a comparison needs."""
+
+
+def _manifests(run_dir: Path) -> dict[str, dict]:
+    """stage name -> its newest finished manifest."""
+    stages = run_dir / "stages"
+    if not stages.is_dir():
+        raise CompareError(f"{run_dir} is not a `vt run` work directory (no stages/ in it); pass the --workdir of "
+                           f"a run, e.g. runs/ablation-modalities")
+    found: dict[str, dict] = {}
+    for path in stages.glob("*/*/manifest.json"):
+        try:
+            m = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            continue
+        name = m.get("stage")
+        if name and m.get("finished") and (name not in found or m["finished"] > found[name]["finished"]):
+            m["_path"] = str(path)
+            found[name] = m
+    return found
+
+
+def _read_jsonl(path: Path) -> list[dict]:
+    if not path.is_file():
+        return []
+    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+
+
+def _describe_encoder(encoder: dict) -> str:
+    if encoder.get("kind") == "privileged":
+        return "none (privileged state)"
+    cfg = encoder.get("model_config") or {}
+    return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')})"
+
+
+def collect_arms(run_dir: str | Path) -> dict[str, Any]:
+    """The numbers of every policy arm of a finished (or partly finished) run."""
+    run_dir = Path(run_dir).expanduser()
+    manifests = _manifests(run_dir)
+    policies = {n: m for n, m in manifests.items() if m.get("kind") == "train-policy"}
+    if not policies:
+        raise CompareError(f"{run_dir} has no finished train-policy stage yet; run the spec (vt run) first")
+    evals = {m["inputs"]["policy"]["stage"]: m for m in manifests.values()
+             if m.get("kind") == "eval" and (m.get("inputs") or {}).get("policy", {}).get("stage")
+             and not (m.get("config") or {}).get("occlude") and (m.get("config") or {}).get("push_step", -1) < 0}
+    repr_evals = {m["inputs"]["model"]["stage"]: m for m in manifests.values()
+                  if m.get("kind") == "eval-repr" and (m.get("inputs") or {}).get("model", {}).get("stage")}
+    arms = []
+    for name, m in sorted(policies.items(), key=lambda kv: kv[1]["started"]):
+        policy_dir = Path(m["output"]["path"])
+        meta = json.loads((policy_dir / "checkpoint.json").read_text(encoding="utf-8"))
+        episodes = _read_jsonl(policy_dir / "episodes.jsonl")
+        model_stage = ((m.get("inputs") or {}).get("model") or {}).get("stage")
+        arm: dict[str, Any] = {
+            "stage": name,
+            "representation": _describe_encoder(meta["encoder"]),
+            "modalities": (meta["encoder"].get("model_config") or {}).get("modalities"),
+            "encoder_stage": model_stage,
+            "encoder_weights_sha256": meta["encoder"].get("weights_sha256"),
+            "dataset": {"reference": meta["encoder"].get("dataset_reference"),
+                        "immutable_id": meta["encoder"].get("dataset_immutable_id")},
+            "policy_weights_sha256": meta["files"].get("model.safetensors"),
+            "peg": meta["peg"], "seed": meta["seed"],
+            "budget": {"episodes": meta["progress"]["episodes"], "timesteps": meta["progress"]["timesteps"],
+                       "updates": meta["progress"]["updates"],
+                       "max_steps": meta["policy_config"]["max_steps"], "envs": meta["policy_config"]["envs"]},
+            "train_seconds": m.get("seconds"),
+            "train_last50_reward_percent": float(np.mean([e["reward_percent"] for e in episodes[-50:]]))
+            if episodes else None,
+            "train_last50_completion": float(np.mean([e["outcome"] == "completed" for e in episodes[-50:]]))
+            if episodes else None,
+            "curve": [float(e["reward_percent"]) for e in episodes],
+            "code_version": m.get("code_version"),
+        }
+        ev = evals.get(name)
+        if ev is not None:
+            summary = json.loads(Path(ev["output"]["path"]).read_text(encoding="utf-8"))["overall"]
+            arm["eval"] = {k: summary[k] for k in ("episodes", "completion_rate", "reward_percent_mean",
+                                                   *OUTCOME_LABELS)}
+            arm["eval"]["stage"] = ev["stage"]
+            arm["eval"]["seed"] = (ev.get("config") or {}).get("seed")
+        rv = repr_evals.get(model_stage) if model_stage else None
+        if rv is not None:
+            arm["repr_eval"] = dict(rv.get("figures") or {})
+        arms.append(arm)
+    run = {}
+    if (run_dir / "run.json").is_file():
+        r = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
+        run = {"spec": r.get("spec"), "spec_path": r.get("spec_path"), "overrides": r.get("overrides")}
+    return {"run_dir": str(run_dir), "run": run, "arms": arms}
+
+
+def _pct(x) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def _num(x, fmt="{:.1f}") -> str:
+    return "-" if x is None else fmt.format(x)
+
+
+def render_markdown(data: dict[str, Any]) -> str:
+    arms = data["arms"]
+    spec = data["run"].get("spec") or "?"
+    lines = [f"# {spec}: policies side by side", "",
+             f"From `vt compare {data['run_dir']}` (the run's own records; nothing recomputed). Each row is a "
+             f"TRPO policy trained with the same budget; the evaluation runs the deterministic policy on the "
+             f"same episodes for every arm.", "",
+             "| arm | representation | held-out contact acc. / alignment acc. / flow EPE vs zero | TRPO budget "
+             "| training reward % (last 50 ep.) | eval: completed | inserted | touched | failed | eval reward % |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for a in arms:
+        rv = a.get("repr_eval") or {}
+        held = "-" if not rv else (f"{_num(rv.get('contact_accuracy'), '{:.3f}')} / "
+                                   f"{_num(rv.get('align_accuracy'), '{:.3f}')} / "
+                                   f"{_num(rv.get('flow_epe_px'), '{:.4f}')} vs {_num(rv.get('flow_zero_epe_px'), '{:.4f}')}")
+        b = a["budget"]
+        budget = f"{b['episodes']} ep. x <= {b['max_steps']} steps ({b['timesteps']:,} steps)"
+        ev = a.get("eval")
+        if ev:
+            n = ev["episodes"]
+            counts = [f"{ev[k]}/{n}" for k in OUTCOME_LABELS]
+            tail = f"{counts[0]} ({_pct(ev['completion_rate'])}) | {counts[1]} | {counts[2]} | {counts[3]} | " \
+                   f"{ev['reward_percent_mean']:.1f}"
+        else:
+            tail = "not evaluated | - | - | - | -"
+        lines.append(f"| {a['stage']} | {a['representation']} | {held} | {budget} | "
+                     f"{_num(a['train_last50_reward_percent'])} | {tail} |")
+    lines += ["", "The paper (Lee et al. 2019, simulation, square peg, 1.2k episodes of 500 steps): "
+              + "; ".join(f"{k}: {v}" for k, v in PAPER.items()) + ".", "",
+              "![training curves](training_curves.png)", "", "![outcomes](outcomes.png)", "",
+              "## Exact versions", ""]
+    for a in arms:
+        d = a["dataset"]
+        cv = a.get("code_version") or {}
+        lines.append(f"- {a['stage']}: dataset {d.get('reference') or '-'} ({d.get('immutable_id') or '-'}); "
+                     f"encoder weights {a.get('encoder_weights_sha256') or '-'}; policy weights "
+                     f"{a['policy_weights_sha256']}; peg {a['peg']}, seed {a['seed']}; vt {cv.get('package')}, git "
+                     f"{(cv.get('git_commit') or '-')[:12]}{' (uncommitted changes)' if cv.get('git_dirty') else ''}; "
+                     f"trained in {_num(a.get('train_seconds'), '{:.0f}')} s")
+    return "\n".join(lines) + "\n"
+
+
+def plot(data: dict[str, Any], out: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    arms = data["arms"]
+    fig = Figure(figsize=(7.5, 4.2), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    for a in arms:
+        r = np.asarray(a["curve"], float)
+        if r.size == 0:
+            continue
+        k = min(WINDOW, r.size)
+        smooth = np.convolve(r, np.ones(k) / k, mode="valid")
+        ax.plot(np.arange(k, r.size + 1), smooth, label=f"{a['stage']}: {a['representation']}")
+    ax.set_xlabel("training episode")
+    ax.set_ylabel(f"reward, % of maximum (mean of {WINDOW})")
+    ax.set_title(f"{data['run'].get('spec') or ''}: TRPO training curves")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    buf = _png(fig)
+    atomic_write(out / "training_curves.png", buf)
+
+    fig = Figure(figsize=(7.5, 3.6), dpi=120)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    names = [a["stage"] for a in arms if a.get("eval")]
+    left = np.zeros(len(names))
+    for label in OUTCOME_LABELS:
+        share = np.array([a["eval"][label] / max(a["eval"]["episodes"], 1) for a in arms if a.get("eval")])
+        ax.barh(names, share, left=left, color=OUTCOME_COLOURS[label], label=label)
+        left += share
+    ax.set_xlim(0, 1)
+    ax.set_xlabel("share of evaluation episodes")
+    ax.invert_yaxis()
+    ax.legend(ncol=4, fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0))
+    fig.tight_layout()
+    atomic_write(out / "outcomes.png", _png(fig))
+
+
+def _png(fig) -> bytes:
+    import io
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png")
+    return buf.getvalue()
+
+
+def compare(run_dir: str | Path, out_dir: str | Path) -> dict[str, Any]:
+    """Write comparison.md / .json and the two plots for the run into out_dir; return the numbers."""
+    data = collect_arms(run_dir)
+    out = Path(out_dir).expanduser()
+    out.mkdir(parents=True, exist_ok=True)
+    plot(data, out)
+    slim = {**data, "arms": [{k: v for k, v in a.items() if k != "curve"} for a in data["arms"]]}
+    atomic_write(out / "comparison.json", (json.dumps(slim, indent=2) + "\n").encode("utf-8"))
+    atomic_write(out / "comparison.md", render_markdown(data).encode("utf-8"))
+    return slim
