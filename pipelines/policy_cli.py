@@ -106,7 +106,7 @@ def cmd_bench_policy(args) -> dict[str, Any]:
 def cmd_compare(args) -> dict[str, Any]:
     from vtrl.experiments import compare
 
-    result = compare(args.run_dir, args.out)
+    result = compare(args.run_dir, args.out, probe=args.probe)
     for a in result["arms"]:
         ev = a.get("eval") or {}
         print(f"{a['stage']:<14} {a['representation']:<40} train reward {a['train_last50_reward_percent'] or 0:5.1f}%  "
@@ -172,6 +172,9 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                                      "  vt compare runs/ablation-modalities --out results/ablation")
     c.add_argument("run_dir", help="the --workdir of a `vt run` (e.g. runs/ablation-modalities)")
     c.add_argument("--out", required=True, help="folder for comparison.md, comparison.json and the plots")
+    c.add_argument("--probe", action="store_true",
+                   help="also probe each frozen representation: how well a linear map from z recovers the peg "
+                        "tip's position relative to the hole (24 fresh episodes each, about 20 s)")
     c.set_defaults(func=cmd_compare)
 
     if bench_subparsers is None:

@@ -12,7 +12,10 @@ episodes, and the policy's evaluation in the cell (the eval stage whose input is
   one line per arm;
 * ``outcomes.png``    - the evaluation's outcome shares (completed / inserted / touched / failed) per arm.
 
-Only finished stages are read (the newest manifest of each stage); nothing is recomputed.
+Only finished stages are read (the newest manifest of each stage); nothing is recomputed, except with
+``probe=True``: then each arm's frozen representation is also probed (:func:`probe_representation`): how
+much of the peg tip's position relative to the hole - what a policy must know to find the hole - a
+linear map recovers from z.
 """
 
 from __future__ import annotations
@@ -141,9 +144,10 @@ def render_markdown(data: dict[str, Any]) -> str:
              f"From `vt compare {data['run_dir']}` (the run's own records; nothing recomputed). Each row is a "
              f"TRPO policy trained with the same budget; the evaluation runs the deterministic policy on the "
              f"same episodes for every arm.", "",
-             "| arm | representation | held-out contact acc. / alignment acc. / flow EPE vs zero | TRPO budget "
-             "| training reward % (last 50 ep.) | eval: completed | inserted | touched | failed | eval reward % |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| arm | representation | held-out contact acc. / alignment acc. / flow EPE vs zero | linear probe "
+             "R^2 of tip-in-hole x / y / z | TRPO budget | training reward % (last 50 ep.) | eval: completed | "
+             "inserted | touched | failed | eval reward % |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for a in arms:
         rv = a.get("repr_eval") or {}
         held = "-" if not rv else (f"{_num(rv.get('contact_accuracy'), '{:.3f}')} / "
@@ -159,8 +163,16 @@ def render_markdown(data: dict[str, Any]) -> str:
                    f"{ev['reward_percent_mean']:.1f}"
         else:
             tail = "not evaluated | - | - | - | -"
-        lines.append(f"| {a['stage']} | {a['representation']} | {held} | {budget} | "
+        pr = a.get("probe")
+        probe_text = " / ".join(f"{v:.2f}" for v in pr["r2"]) if pr else "-"
+        lines.append(f"| {a['stage']} | {a['representation']} | {held} | {probe_text} | {budget} | "
                      f"{_num(a['train_last50_reward_percent'])} | {tail} |")
+    if any(a.get("probe") for a in arms):
+        p = next(a["probe"] for a in arms if a.get("probe"))
+        lines += ["", f"Linear probe: ridge regression from z to the peg tip's position in the hole frame over "
+                      f"{p['episodes']} fresh episodes (half random, half heuristic, seed {p['seed']}), fitted on "
+                      f"the first {p['fit_frames']} of {p['frames']} frames, R^2 on the rest (<= 0: nothing "
+                      f"beyond the mean). A policy that must find the hole needs x and y."]
     lines += ["", "The paper (Lee et al. 2019, simulation, square peg, 1.2k episodes of 500 steps): "
               + "; ".join(f"{k}: {v}" for k, v in PAPER.items()) + ".", "",
               "![training curves](training_curves.png)", "", "![outcomes](outcomes.png)", "",
@@ -225,9 +237,75 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def compare(run_dir: str | Path, out_dir: str | Path) -> dict[str, Any]:
-    """Write comparison.md / .json and the two plots for the run into out_dir; return the numbers."""
+def probe_representation(encoder_dir: str | Path, *, episodes: int = 24, seed: int = 99, peg: str = "square",
+                         max_steps: int = 150, ridge: float = 1.0, tactile_size=None) -> dict[str, Any]:
+    """Linear probe: ridge regression from z to the peg tip's position in the hole frame (m).
+
+    `episodes` episodes in the cell (even: random policy, odd: heuristic; seeds from ``episode_seeds(seed,
+    k)``), z standardized with the first 70 % of the frames, fitted on them, scored on the last 30 %
+    (later episodes): R^2 and mean absolute error (mm) per axis. R^2 <= 0 means z says nothing about that
+    axis beyond its mean.
+    """
+    import torch
+
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.policies import make_policy
+    from vtdata.seeding import episode_seeds
+
+    from .encoded_env import EncoderFeatures
+
+    torch.set_num_threads(1)
+    features = EncoderFeatures(encoder_dir)
+    features.normalization = None
+    options = {"peg": peg, "image_size": features.config.image_size, "max_steps": max_steps}
+    size = (features.encoder.metadata or {}).get("tactile_size")
+    if "tactile" in features.modalities:
+        options.update(tactile=True, tactile_size=tuple(size or tactile_size or (16, 16)))
+    env = PegInsertionEnv(**options)
+    zs, targets = [], []
+    try:
+        for k in range(episodes):
+            env_seed, rng = episode_seeds(seed, k)
+            obs, info = env.reset(seed=env_seed)
+            policy = make_policy("heuristic" if k % 2 else "random", env.config.max_displacement)
+            policy.reset(rng, info)
+            done = False
+            while not done:
+                zs.append(features(obs))
+                targets.append(np.asarray(info["peg_pos_in_hole"], np.float64))
+                obs, _r, terminated, truncated, info = env.step(policy.act(obs, info))
+                done = terminated or truncated
+    finally:
+        env.close()
+    z, y = np.asarray(zs, np.float64), np.asarray(targets)
+    r2, mae, cut = linear_probe(z, y, ridge)
+    return {"r2": [round(float(v), 3) for v in r2], "mae_mm": [round(float(v), 1) for v in 1e3 * mae],
+            "frames": int(len(z)), "fit_frames": cut, "episodes": episodes, "seed": seed}
+
+
+def linear_probe(z: np.ndarray, y: np.ndarray, ridge: float = 1.0, fit_share: float = 0.7):
+    """(R^2 per target column, mean absolute error per column, rows fitted) of a ridge regression from z to
+    y fitted on the first fit_share of the rows (z standardized with their statistics), scored on the rest."""
+    z, y = np.asarray(z, np.float64), np.asarray(y, np.float64)
+    cut = int(fit_share * len(z))
+    mean, std = z[:cut].mean(0), z[:cut].std(0) + 1e-6
+    a = np.c_[(z - mean) / std, np.ones(len(z))]
+    w = np.linalg.solve(a[:cut].T @ a[:cut] + ridge * np.eye(a.shape[1]), a[:cut].T @ y[:cut])
+    pred, truth = a[cut:] @ w, y[cut:]
+    r2 = 1.0 - ((pred - truth) ** 2).sum(0) / ((truth - truth.mean(0)) ** 2).sum(0)
+    return r2, np.abs(pred - truth).mean(0), cut
+
+
+def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> dict[str, Any]:
+    """Write comparison.md / .json and the two plots for the run into out_dir; return the numbers.
+    probe=True adds :func:`probe_representation` of every arm's frozen encoder (about 20 s each)."""
     data = collect_arms(run_dir)
+    if probe:
+        manifests = _manifests(Path(run_dir).expanduser())
+        for arm in data["arms"]:
+            stage = arm.get("encoder_stage")
+            if stage and stage in manifests and manifests[stage].get("kind") == "train-repr":
+                arm["probe"] = probe_representation(manifests[stage]["output"]["path"])
     out = Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
     plot(data, out)
