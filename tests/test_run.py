@@ -360,6 +360,10 @@ def test_compare_tabulates_the_run_policies_from_their_records(story, tmp_path, 
     assert arm["repr_eval"]["contact_accuracy"] == repr_eval["contact_accuracy"]
     text = (out / "comparison.md").read_text()
     assert "| train-policy | rgb+depth+ft+proprio (poe, z 16) |" in text and "about 77 % completed" in text
+    row = next(line for line in text.splitlines() if line.startswith("| train-policy |")).split(" | ")
+    n = arm["eval"]["episodes"]
+    assert [cell.split(" ")[0] for cell in row[-5:-1]] == [f"{ev[k]}/{n}" for k in ("completed", "inserted",
+                                                                                      "touched", "failed")]
     assert arm["dataset"]["immutable_id"] in text
     for png in ("training_curves.png", "outcomes.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

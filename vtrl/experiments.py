@@ -32,6 +32,7 @@ from vtdata.files import atomic_write
 # The paper's simulation results (Lee et al. 2019, Fig. 9, square peg, 1.2k episodes of 500 steps).
 PAPER = {"all modalities": "about 77 % completed", "vision only (rgb, depth)": "about 49 % completed",
          "haptics only (ft, proprio)": "does not find the box"}
+ORDER = ("completed", "inserted", "touched", "failed")  # the paper's categories, best first
 OUTCOME_COLOURS = {"completed": "#2a9d8f", "inserted": "#8ab17d", "touched": "#e9c46a", "failed": "#e76f51"}
 WINDOW = 25
 
@@ -158,7 +159,7 @@ def render_markdown(data: dict[str, Any]) -> str:
         ev = a.get("eval")
         if ev:
             n = ev["episodes"]
-            counts = [f"{ev[k]}/{n}" for k in OUTCOME_LABELS]
+            counts = [f"{ev[k]}/{n}" for k in ORDER]
             tail = f"{counts[0]} ({_pct(ev['completion_rate'])}) | {counts[1]} | {counts[2]} | {counts[3]} | " \
                    f"{ev['reward_percent_mean']:.1f}"
         else:
@@ -217,7 +218,7 @@ def plot(data: dict[str, Any], out: Path) -> None:
     ax = fig.add_subplot(1, 1, 1)
     names = [a["stage"] for a in arms if a.get("eval")]
     left = np.zeros(len(names))
-    for label in OUTCOME_LABELS:
+    for label in ORDER:
         share = np.array([a["eval"][label] / max(a["eval"]["episodes"], 1) for a in arms if a.get("eval")])
         ax.barh(names, share, left=left, color=OUTCOME_COLOURS[label], label=label)
         left += share
