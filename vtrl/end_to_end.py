@@ -25,6 +25,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from sb3_contrib import TRPO
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 
 KIND = "end-to-end"
@@ -120,40 +121,33 @@ def policy_kwargs(image_size: int, net_arch, log_std_init: float) -> dict[str, A
                 features_extractor_kwargs=dict(image_size=int(image_size)), share_features_extractor=True)
 
 
+class EndToEndTRPO(TRPO):
+    """TRPO whose KL and surrogate gradients are taken for all actor parameters in one autograd call each.
+
+    sb3-contrib differentiates the KL once per parameter tensor (fine for an MLP); with a CNN in the
+    policy that is one backward pass through the CNN per tensor (about 40 here). The values are the same
+    (the gradient of a scalar w.r.t. a list of tensors); the parameter selection is the same: every
+    parameter whose name lacks "value" and that the KL depends on.
+    """
+
+    def _compute_actor_grad(self, kl_div, policy_objective):
+        import torch as th
+
+        params = [p for name, p in self.policy.named_parameters() if "value" not in name]
+        kl_grads = th.autograd.grad(kl_div, params, create_graph=True, retain_graph=True, allow_unused=True)
+        kept = [(p, g) for p, g in zip(params, kl_grads) if g is not None]
+        actor_params = [p for p, _ in kept]
+        objective_grads = th.autograd.grad(policy_objective, actor_params, retain_graph=True, allow_unused=True)
+        grad_shape = [g.shape for _, g in kept]
+        grad_kl = th.cat([g.reshape(-1) for _, g in kept])
+        policy_objective_gradients = th.cat([(o if o is not None else th.zeros_like(p)).reshape(-1)
+                                             for p, o in zip(actor_params, objective_grads)])
+        return actor_params, policy_objective_gradients, grad_kl, grad_shape
+
+
+_TRPO = None  # a test may put a subclass here
+
+
 def trpo_class():
-    """sb3-contrib's TRPO with the actor gradients taken in one backward pass each (EndToEndTRPO)."""
-    global _TRPO
-    if _TRPO is None:
-        _TRPO = _define_trpo()
-    return _TRPO
-
-
-_TRPO = None
-
-
-def _define_trpo():
-    import torch as th
-    from sb3_contrib import TRPO
-
-    class EndToEndTRPO(TRPO):
-        """TRPO whose KL and surrogate gradients are taken for all actor parameters in one autograd call each.
-
-        sb3-contrib differentiates the KL once per parameter tensor (fine for an MLP); with a CNN in the
-        policy that is one backward pass through the CNN per tensor (about 40 here). The values are the
-        same (the gradient of a scalar w.r.t. a list of tensors); the parameter selection is the same:
-        every parameter whose name lacks "value" and that the KL depends on.
-        """
-
-        def _compute_actor_grad(self, kl_div, policy_objective):
-            params = [p for name, p in self.policy.named_parameters() if "value" not in name]
-            kl_grads = th.autograd.grad(kl_div, params, create_graph=True, retain_graph=True, allow_unused=True)
-            kept = [(p, g) for p, g in zip(params, kl_grads) if g is not None]
-            actor_params = [p for p, _ in kept]
-            objective_grads = th.autograd.grad(policy_objective, actor_params, retain_graph=True, allow_unused=True)
-            grad_shape = [g.shape for _, g in kept]
-            grad_kl = th.cat([g.reshape(-1) for _, g in kept])
-            policy_objective_gradients = th.cat([(o if o is not None else th.zeros_like(p)).reshape(-1)
-                                                 for p, o in zip(actor_params, objective_grads)])
-            return actor_params, policy_objective_gradients, grad_kl, grad_shape
-
-    return EndToEndTRPO
+    """The TRPO class end-to-end policies train and load with (EndToEndTRPO)."""
+    return _TRPO or EndToEndTRPO

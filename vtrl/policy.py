@@ -59,7 +59,6 @@ import io
 import json
 import math
 import os
-import random
 import shutil
 import sys
 import tempfile
@@ -535,13 +534,13 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
     meta = read_policy_metadata(directory)
     _verify(directory, meta)
     config = PolicyConfig.from_dict(meta["policy_config"])
-    from sb3_contrib import TRPO
-
     if meta["encoder"]["kind"] == "end-to-end":
         from .end_to_end import trpo_class
 
-        TRPO = trpo_class()  # noqa: N806
-    model = TRPO.load(directory / SB3_FILE, device=get_device(device))
+        algorithm = trpo_class()
+    else:
+        from sb3_contrib import TRPO as algorithm
+    model = algorithm.load(directory / SB3_FILE, device=get_device(device))
     policy = model.policy
     policy.set_training_mode(False)
     if meta["encoder"]["kind"] == "encoder":
