@@ -67,6 +67,7 @@ def cmd_train_policy(args) -> dict[str, Any]:
         image_size=image_size, clearance_mm=args.clearance_mm, steps_per_update=args.steps_per_update,
         batch_size=args.batch_size, target_kl=args.target_kl, learning_rate=args.critic_lr,
         log_std_init=args.log_std_init, reward_scale=args.reward_scale, z_norm_steps=args.z_norm_steps,
+        privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device)
     result = train_policy(args.encoder, args.out, config, resume=args.resume, progress=not args.quiet)
@@ -151,6 +152,10 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="initial log std of the Gaussian policy, actions in [-1, 1] (default: -0.5)")
     p.add_argument("--reward-scale", type=number, default=0.1,
                    help="reward multiplier for learning only (reported figures unscaled; default: 0.1)")
+    p.add_argument("--privileged-without", default="", metavar="PART[,PART...]",
+                   help="with --encoder none: leave these parts of the privileged state out (a control; e.g. "
+                        "peg_in_hole: everything but where the hole is); parts: peg_in_hole, goal_minus_tip, "
+                        "tip_velocity, tip_quaternion, tip_angular_velocity, tip_position, force_torque_mean")
     p.add_argument("--z-norm-steps", type=non_negative_int, default=1000,
                    help="random-action env steps whose z standardize the policy's input per dimension (default: "
                         "1000; 0: raw z)")

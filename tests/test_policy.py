@@ -449,3 +449,24 @@ def test_linear_probe_recovers_a_linear_target_and_nothing_from_noise():
     # one axis present, the others absent
     r2, _, _ = linear_probe(np.c_[y[:, :1] * 10, rng.standard_normal((600, 4))], y)
     assert r2[0] > 0.99 and r2[1] < 0.05 and r2[2] < 0.05
+
+
+def test_a_privileged_state_without_the_hole_is_a_smaller_state_end_to_end(tmp_path):
+    from vtrl.encoded_env import PrivilegedFeatures
+
+    with pytest.raises(ValueError, match="unknown part 'hole'"):
+        PolicyConfig(privileged_without=("hole",))
+    full = PrivilegedFeatures()
+    blind = PrivilegedFeatures(("peg_in_hole",))
+    env = PegInsertionEnv(image_size=32, max_steps=8)
+    obs, info = env.reset(seed=2)
+    np.testing.assert_array_equal(blind(obs, info), full(obs, info)[3:])  # peg_in_hole is the first part
+    env.close()
+    out = tmp_path / "blind"
+    train_policy(None, out, _tiny(episodes=1, eval_episodes=0, privileged_without=("peg_in_hole",)), progress=False)
+    meta = read_policy_metadata(out)
+    assert meta["encoder"]["without"] == ["peg_in_hole"] and meta["observation"]["dim"] == 22
+    loaded = load_policy(out)
+    assert loaded.features.dim == 22 and loaded.config.privileged_without == ("peg_in_hole",)
+    with pytest.raises(ValueError, match="applies to --encoder none"):
+        train_policy("end-to-end", tmp_path / "x", _tiny(privileged_without=("peg_in_hole",)), progress=False)

@@ -210,13 +210,27 @@ class EncoderFeatures:
 
 
 class PrivilegedFeatures:
-    """The privileged low-dimensional state (see the module docstring): ``features(obs, info) -> (25,)``."""
+    """The privileged low-dimensional state (see the module docstring): ``features(obs, info) -> (25,)``.
+
+    `without`: names of PRIVILEGED_LAYOUT parts left out (a control: e.g. ("peg_in_hole",) keeps
+    everything but where the hole is).
+    """
 
     kind = "privileged"
-    dim = PRIVILEGED_DIM
 
-    def __init__(self):
-        self.space = gym.spaces.Box(-np.inf, np.inf, (PRIVILEGED_DIM,), np.float32)
+    def __init__(self, without=()):
+        names = [n for n, _, _ in PRIVILEGED_LAYOUT]
+        without = tuple(without)
+        unknown = [w for w in without if w not in names]
+        if unknown:
+            raise ValueError(f"privileged_without: unknown part {', '.join(map(repr, unknown))}; the parts are "
+                             f"{', '.join(names)}")
+        self.without = without
+        self.layout = tuple(row for row in PRIVILEGED_LAYOUT if row[0] not in without)
+        if not self.layout:
+            raise ValueError("privileged_without leaves no part of the privileged state")
+        self.dim = sum(n for _, n, _ in self.layout)
+        self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.modalities = ("proprio", "ft")
 
     def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
@@ -238,11 +252,14 @@ class PrivilegedFeatures:
             "tip_position": tip,
             "force_torque_mean": np.asarray(obs["ft"], np.float64).mean(axis=0),
         }
-        return np.concatenate([parts[name] * scale for name, _, scale in PRIVILEGED_LAYOUT]).astype(np.float32)
+        return np.concatenate([parts[name] * scale for name, _, scale in self.layout]).astype(np.float32)
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "privileged", "dim": PRIVILEGED_DIM,
-                "layout": [{"name": n, "size": k, "scale": s} for n, k, s in PRIVILEGED_LAYOUT]}
+        out = {"kind": "privileged", "dim": self.dim,
+               "layout": [{"name": n, "size": k, "scale": s} for n, k, s in self.layout]}
+        if self.without:
+            out["without"] = list(self.without)
+        return out
 
 
 class EncodedObservation(gym.ObservationWrapper):
@@ -270,9 +287,9 @@ class EncodedObservation(gym.ObservationWrapper):
 class PrivilegedState(gym.Wrapper):
     """The cell with its observation replaced by the privileged state (``Box(25)``; module docstring)."""
 
-    def __init__(self, env: gym.Env):
+    def __init__(self, env: gym.Env, features: PrivilegedFeatures | None = None):
         super().__init__(env)
-        self.features = PrivilegedFeatures()
+        self.features = features or PrivilegedFeatures()
         self.features.check(env.observation_space)
         self.observation_space = self.features.space
 
@@ -302,7 +319,7 @@ def wrap_features(env: gym.Env, features) -> gym.Env:
     from .end_to_end import RawFeatures, RawObservation
 
     if isinstance(features, PrivilegedFeatures):
-        return PrivilegedState(env)
+        return PrivilegedState(env, features)
     if isinstance(features, RawFeatures):
         return RawObservation(env, features)
     return EncodedObservation(env, features)

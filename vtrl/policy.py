@@ -147,6 +147,7 @@ class PolicyConfig:
     log_std_init: float = -0.5
     reward_scale: float = 0.1
     z_norm_steps: int = 1000
+    privileged_without: tuple[str, ...] = ()  # --encoder none: parts of the privileged state left out
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -168,6 +169,8 @@ class PolicyConfig:
             _whole(name, getattr(self, name), low)
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
         object.__setattr__(self, "tactile_size", tuple(int(n) for n in self.tactile_size))
+        object.__setattr__(self, "privileged_without", tuple(self.privileged_without))
+        PrivilegedFeatures(self.privileged_without)  # names checked here
         if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
@@ -207,13 +210,17 @@ class PolicyConfig:
         else:  # policies without pads keep the dict (and the pipeline fingerprint) they always had
             d.pop("tactile")
             d.pop("tactile_size")
+        if self.privileged_without:
+            d["privileged_without"] = list(self.privileged_without)
+        else:
+            d.pop("privileged_without")
         return d
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "PolicyConfig":
         known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: (tuple(v) if k in ("net_arch", "tactile_size") else v) for k, v in d.items()
-                      if k in known})
+        return cls(**{k: (tuple(v) if k in ("net_arch", "tactile_size", "privileged_without") else v)
+                      for k, v in d.items() if k in known})
 
 
 def with_encoder_sensors(config: PolicyConfig, features) -> PolicyConfig:
@@ -453,7 +460,8 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
                                               config.reward_scale)])
     from .end_to_end import RawFeatures
 
-    spec = features if isinstance(features, RawFeatures) else (str(encoder_dir) if encoder_dir is not None else None)
+    spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
+        (str(encoder_dir) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
                              config.reward_scale, 1) for j in range(config.envs)]
     return SubprocVecEnv(fns, start_method="spawn")
@@ -557,7 +565,7 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
 
         features = RawFeatures(config.image_size)
     else:
-        features = PrivilegedFeatures()
+        features = PrivilegedFeatures(config.privileged_without)
     return LoadedPolicy(directory, meta, config, policy, features)
 
 
@@ -679,14 +687,18 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
     enc_dir, enc_ref = resolve_encoder(encoder)
     stored = read_policy_metadata(out) if has_checkpoint else None
     torch.set_num_threads(config.threads)
+    if config.privileged_without and (enc_dir is not None or is_end_to_end(encoder)):
+        raise ValueError("privileged_without applies to --encoder none (the privileged state) only")
     if is_end_to_end(encoder):
         from .end_to_end import RawFeatures
 
         features = RawFeatures(config.image_size)
         identity = features.describe()
+    elif enc_dir is None:
+        features = PrivilegedFeatures(config.privileged_without)
+        identity = features.describe()
     else:
-        identity = encoder_identity(enc_dir, enc_ref) if enc_dir is not None else \
-            {"kind": "privileged", **PrivilegedFeatures().describe()}
+        identity = encoder_identity(enc_dir, enc_ref)
         features = make_features(enc_dir)
     config = with_encoder_sensors(config, features)
     if stored is not None:
