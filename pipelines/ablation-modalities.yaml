@@ -1,4 +1,4 @@
-# Modality ablation (the paper's Fig. 9, square peg), reduced budget for a 2-core CPU (about 75 minutes):
+# Modality ablation (the paper's Fig. 9, square peg), reduced budget for a 2-core CPU (45 minutes here):
 # one dataset; three representations - all modalities / vision only (rgb, depth) / haptics only (ft,
 # proprio) - trained identically (the &repr anchor) and evaluated on the same held-out episodes; a TRPO
 # policy on each frozen representation and one on no representation at all (the privileged-state

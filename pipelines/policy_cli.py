@@ -120,6 +120,7 @@ def cmd_compare(args) -> dict[str, Any]:
 def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None) -> None:
     """Add `train-policy` (and, given the bench subparsers, `bench policy`) to the `vt` parser."""
     from vtdata.cell.shapes import PEG_SHAPES
+    from vtrl.encoded_env import PRIVILEGED_LAYOUT
 
     def peg(text: str) -> str:
         if text not in PEG_SHAPES:
@@ -154,8 +155,8 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="reward multiplier for learning only (reported figures unscaled; default: 0.1)")
     p.add_argument("--privileged-without", default="", metavar="PART[,PART...]",
                    help="with --encoder none: leave these parts of the privileged state out (a control; e.g. "
-                        "peg_in_hole: everything but where the hole is); parts: peg_in_hole, goal_minus_tip, "
-                        "tip_velocity, tip_quaternion, tip_angular_velocity, tip_position, force_torque_mean")
+                        "peg_in_hole: everything but where the hole is); parts: "
+                        + ", ".join(name for name, _, _ in PRIVILEGED_LAYOUT))
     p.add_argument("--z-norm-steps", type=non_negative_int, default=1000,
                    help="random-action env steps whose z standardize the policy's input per dimension (default: "
                         "1000; 0: raw z)")

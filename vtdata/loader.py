@@ -58,7 +58,6 @@ _SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION,
 _DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
                "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
-TACTILE_KEYS = ("tactile", "tactile_partner")  # also in the samples of a dataset with observation.tactile
 
 
 def _required_features(height: int, width: int) -> dict[str, tuple[str, tuple | None]]:

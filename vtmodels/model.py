@@ -52,8 +52,8 @@ class ModelConfig:
 
     ``modalities`` is any non-empty subset of ("rgb", "depth", "ft", "proprio", "tactile") (default: the
     first four, the paper's); it is stored in that canonical order. "tactile" is haptic: it goes with F/T
-    and proprioception in the misaligned pair. ``fusion`` is "poe" (Product of Experts with an N(0, I) prior; the default) or
-    "concat" (deterministic).
+    and proprioception in the misaligned pair. ``fusion`` is "poe" (Product of Experts with an N(0, I)
+    prior; the default) or "concat" (deterministic).
 
     Which heads and loss terms exist depends on the modalities:
 

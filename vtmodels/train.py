@@ -221,12 +221,6 @@ def dataset_image_size(dataset) -> int:
     return int(shape[0])
 
 
-def schema_tactile_size(features: dict) -> tuple[int, int] | None:
-    from vtdata import schema
-
-    return schema.tactile_size_of(features)
-
-
 def check_dataset_for_model(dataset, config: ModelConfig) -> dict[str, Any]:
     """meta/info.json of `dataset` if it can feed `config`; else SchemaMismatchError naming what is missing.
 
@@ -735,6 +729,8 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
     if has_checkpoint and not resume:
         raise CheckpointExistsError(f"{out} already holds a training checkpoint; pass resume=True (--resume) to "
                                     f"continue it or choose another output directory")
+    from vtdata import schema
+
     dataset_features = check_dataset_for_model(dataset, config.model)["features"]
     path, immutable_id = resolve_dataset(dataset)
     parsed = _dataset_path(dataset)[1]
@@ -846,7 +842,7 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
                 "normalization": stats_lists,
                 "code_version": code_version(),
                 "dataset": {"path": str(path), "immutable_id": immutable_id, "reference": reference},
-                **({"tactile_size": list(schema_tactile_size(dataset_features))}
+                **({"tactile_size": list(schema.tactile_size_of(dataset_features))}
                    if "tactile" in model_cfg.modalities else {}),
                 "split": {"train": [int(e) for e in train_eps], "val": [int(e) for e in val_eps],
                           "val_fraction": config.val_fraction, "seed": config.seed},
@@ -986,7 +982,7 @@ class FrozenEncoder(nn.Module):
     def _traced_encode(self, x: dict, stats: dict) -> torch.Tensor:
         """prepare_batch + model.encode through a TorchScript trace, frozen, one per input shape (the same
         numbers: the weights and statistics never change; at batch 1 on a CPU the per-module Python
-        overhead is gone: 2.2 -> 1.4 ms an observation for the 64 px model)."""
+        overhead is gone: vt bench policy's features 2.17 -> 1.59 ms an observation for the 64 px model)."""
         import warnings
 
         keys = self.config.modalities

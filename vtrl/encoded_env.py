@@ -167,7 +167,7 @@ class EncoderFeatures:
             encoder = FrozenEncoder(encoder)
         self.encoder = encoder.to(device)
         self.encoder.eval()
-        self.encoder.traced = str(device) == "cpu"  # one observation at a time: the traced path is 1.6x faster
+        self.encoder.traced = str(device) == "cpu"  # one observation at a time: 2.17 -> 1.59 ms traced (64 px)
         for p in self.encoder.parameters():
             p.requires_grad_(False)
         self.config = encoder.config

@@ -29,6 +29,8 @@ import numpy as np
 from vtdata.cell.reward import OUTCOME_LABELS
 from vtdata.files import atomic_write
 
+from .policy import _read_jsonl as read_jsonl
+
 # The paper's simulation results (Lee et al. 2019, Fig. 9, square peg, 1.2k episodes of 500 steps).
 PAPER = {"all modalities": "about 77 % completed", "vision only (rgb, depth)": "about 49 % completed",
          "haptics only (ft, proprio)": "does not find the box"}
@@ -42,33 +44,23 @@ class CompareError(ValueError):
 
 
 def _manifests(run_dir: Path) -> dict[str, dict]:
-    """stage name -> its newest finished manifest."""
+    """stage name -> the manifest of its current output (`vt run`'s latest.json pointer)."""
+    from pipelines.run import latest_manifest
+
     stages = run_dir / "stages"
     if not stages.is_dir():
         raise CompareError(f"{run_dir} is not a `vt run` work directory (no stages/ in it); pass the --workdir of "
                            f"a run, e.g. runs/ablation-modalities")
-    found: dict[str, dict] = {}
-    for path in stages.glob("*/*/manifest.json"):
-        try:
-            m = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, ValueError):
-            continue
-        name = m.get("stage")
-        if name and m.get("finished") and (name not in found or m["finished"] > found[name]["finished"]):
-            m["_path"] = str(path)
-            found[name] = m
-    return found
-
-
-def _read_jsonl(path: Path) -> list[dict]:
-    if not path.is_file():
-        return []
-    return [json.loads(line) for line in path.read_text(encoding="utf-8").splitlines() if line.strip()]
+    found = {path.name: latest_manifest(run_dir, path.name) for path in sorted(stages.iterdir()) if path.is_dir()}
+    return {name: m for name, m in found.items() if m and m.get("finished")}
 
 
 def _describe_encoder(encoder: dict) -> str:
     if encoder.get("kind") == "privileged":
-        return "none (privileged state)"
+        without = encoder.get("without")
+        return "none (privileged state" + (f" without {', '.join(without)})" if without else ")")
+    if encoder.get("kind") == "end-to-end":
+        return f"end-to-end ({'+'.join(encoder.get('modalities') or [])}, trained with the policy)"
     cfg = encoder.get("model_config") or {}
     return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')})"
 
@@ -89,10 +81,11 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
     for name, m in sorted(policies.items(), key=lambda kv: kv[1]["started"]):
         policy_dir = Path(m["output"]["path"])
         meta = json.loads((policy_dir / "checkpoint.json").read_text(encoding="utf-8"))
-        episodes = _read_jsonl(policy_dir / "episodes.jsonl")
+        episodes = read_jsonl(policy_dir / "episodes.jsonl")
         model_stage = ((m.get("inputs") or {}).get("model") or {}).get("stage")
         arm: dict[str, Any] = {
             "stage": name,
+            "policy_dir": str(policy_dir),
             "representation": _describe_encoder(meta["encoder"]),
             "modalities": (meta["encoder"].get("model_config") or {}).get("modalities"),
             "encoder_stage": model_stage,
@@ -302,11 +295,10 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> di
     probe=True adds :func:`probe_representation` of every arm's frozen encoder (about 20 s each)."""
     data = collect_arms(run_dir)
     if probe:
-        manifests = _manifests(Path(run_dir).expanduser())
         for arm in data["arms"]:
-            stage = arm.get("encoder_stage")
-            if stage and stage in manifests and manifests[stage].get("kind") == "train-repr":
-                arm["probe"] = probe_representation(manifests[stage]["output"]["path"])
+            encoder_copy = Path(arm["policy_dir"]) / "encoder"  # the policy's copy of its frozen encoder
+            if (encoder_copy / "checkpoint.json").is_file():
+                arm["probe"] = probe_representation(encoder_copy)
     out = Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
     plot(data, out)

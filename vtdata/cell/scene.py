@@ -86,7 +86,7 @@ TACTILE_PAD_GAP = 0.005  # m, from the peg's side to the pad's sensing point
 TACTILE_TILT_DEG = 20.0  # the pads look down the peg, tilted this much towards its axis
 
 
-def tactile_pad_frames(spec: SceneSpec, geometry: PegGeometry, peg_top: float) -> dict[str, tuple]:
+def tactile_pad_frames(geometry: PegGeometry, peg_top: float) -> dict[str, tuple]:
     """Tool-frame (pos, quat w x y z) of the two pads' sensing frames.
 
     The pads sit at the grasp, on either side of the peg's root (tool +y: "left", -y: "right"), and look
@@ -95,16 +95,11 @@ def tactile_pad_frames(spec: SceneSpec, geometry: PegGeometry, peg_top: float) -
     distribution that is symmetric about the tool's xz plane as mirror images (columns reversed).
     """
     outline = geometry.outline()
-    a = float(np.max(outline[:, 1])) + TACTILE_PAD_GAP
-    half = math.radians(TACTILE_TILT_DEG) / 2
-    tilt = np.array([math.cos(half), -math.sin(half), 0.0, 0.0])  # about x, -z towards -y
-    turn = np.array([0.0, 0.0, 0.0, 1.0])  # 180 degrees about z
-    w1, x1, y1, z1 = turn
-    w2, x2, y2, z2 = tilt
-    right = np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                      w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-    a_right = -float(np.min(outline[:, 1])) + TACTILE_PAD_GAP
-    return {"left": ((0.0, a, peg_top), tuple(tilt)), "right": ((0.0, -a_right, peg_top), tuple(right))}
+    c, s = math.cos(math.radians(TACTILE_TILT_DEG) / 2), math.sin(math.radians(TACTILE_TILT_DEG) / 2)
+    left = (c, -s, 0.0, 0.0)  # tilted about x: -z leans towards -y, the peg's axis
+    right = (0.0, 0.0, -s, c)  # 180 degrees about z, then the same tilt: (0, 0, 0, 1) * left
+    return {"left": ((0.0, float(np.max(outline[:, 1])) + TACTILE_PAD_GAP, peg_top), left),
+            "right": ((0.0, float(np.min(outline[:, 1])) - TACTILE_PAD_GAP, peg_top), right)}
 
 
 def _add_tactile_pads(root: ET.Element, tool: ET.Element, spec: SceneSpec, geometry: PegGeometry,
@@ -114,7 +109,7 @@ def _add_tactile_pads(root: ET.Element, tool: ET.Element, spec: SceneSpec, geome
         extension = ET.Element("extension")
         root.insert(list(root).index(root.find("option")) + 1, extension)
     ET.SubElement(extension, "plugin", plugin="mujoco.sensor.touch_grid")
-    for name, (pos, quat) in tactile_pad_frames(spec, geometry, peg_top).items():
+    for name, (pos, quat) in tactile_pad_frames(geometry, peg_top).items():
         ET.SubElement(tool, "site", name=f"tactile_{name}", pos=_fmt(pos), quat=_fmt(quat), size="0.002")
 
 
