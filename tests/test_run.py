@@ -367,7 +367,50 @@ def test_compare_tabulates_the_run_policies_from_their_records(story, tmp_path, 
     assert arm["dataset"]["immutable_id"] in text
     for png in ("training_curves.png", "outcomes.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Every evaluation" not in text and not (out / "evaluations.png").exists()  # one plain eval only
     assert main(["compare", str(story.workdir), "--out", str(tmp_path / "cli")]) == 0
     assert "train-policy" in capsys.readouterr().out
     with pytest.raises(CompareError, match="not a `vt run` work directory"):
         compare(tmp_path, tmp_path / "x")
+
+
+def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbations(story, tmp_path):
+    """Runs last in this module: two more eval stages of the story's policy (an unseen peg, an occluded
+    camera) in its work directory - everything else is skipped - then the comparison lists each per peg,
+    and the arm's headline stays the plain evaluation on its own peg."""
+    from vtrl.experiments import compare
+
+    spec = json.loads(json.dumps(TINY))
+    spec["stages"] += [
+        {"name": "eval-round", "kind": "eval", "inputs": {"policy": "train-policy"},
+         "config": {"episodes": 2, "pegs": ["round"], "cross_peg": True}},
+        {"name": "eval-occluded", "kind": "eval", "inputs": {"policy": "train-policy"},
+         "config": {"episodes": 2, "occlude": [2, 6]}},
+    ]
+    mp = pytest.MonkeyPatch()
+    mp.setenv("VT_HOME", str(story.workdir.parent.parent / "home"))
+    mp.chdir(story.workdir.parent.parent)
+    try:
+        result = run_pipeline(spec_from_dict(spec, path="tiny.yaml"), progress=False, echo=lambda *_: None)
+    finally:
+        mp.undo()
+    ran = {s["stage"] for s in result["stages"] if s["status"] == "ran"}
+    assert ran == {"eval-round", "eval-occluded"}
+    out = tmp_path / "cmp"
+    data = compare(story.workdir, out)
+    [arm] = data["arms"]
+    assert arm["eval"]["stage"] == "eval"
+    by_stage = {e["stage"]: e for e in arm["evaluations"]}
+    assert set(by_stage) == {"eval", "eval-round", "eval-occluded"}
+    assert by_stage["eval-round"]["pegs"] == ["round"] and by_stage["eval-round"]["condition"] == "as trained"
+    assert by_stage["eval-occluded"]["condition"] == "camera occluded, steps 2-6"
+    for e in arm["evaluations"]:
+        for counts in e["by_peg"].values():
+            assert sum(counts[k] for k in ("completed", "inserted", "touched", "failed")) == counts["episodes"]
+    text = (out / "comparison.md").read_text()
+    rows = [line for line in text.split("## Every evaluation")[1].splitlines() if line.startswith("| train-policy |")]
+    assert len(rows) == 3
+    assert any("| square | round (unseen) | as trained |" in r for r in rows)
+    assert any("| square | square | camera occluded, steps 2-6 |" in r for r in rows)
+    assert (out / "evaluations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "evaluations.png" in data["files"]

@@ -3,16 +3,21 @@
 For every train-policy stage of the run (the arms of an ablation) it collects what the run recorded:
 the representation the policy sat on (its modalities, or the privileged state), the held-out figures of
 that representation (its eval-repr stage, when the spec has one), the TRPO budget and the last training
-episodes, and the policy's evaluation in the cell (the eval stage whose input is that policy). It writes
+episodes, and the policy's evaluations in the cell (the eval stages whose input is that policy: the one on its
+own peg as trained is the arm's headline). It writes
 
 * ``comparison.md``   - the table, the exact versions (dataset reference and content id, encoder and
   policy weights' sha256, git commit of the run) and the paper's figures to compare with;
 * ``comparison.json`` - the same numbers;
 * ``training_curves.png`` - reward % of the maximum against training episodes (mean of 25-episode windows),
   one line per arm;
-* ``outcomes.png``    - the evaluation's outcome shares (completed / inserted / touched / failed) per arm.
+* ``outcomes.png``    - the evaluation's outcome shares (completed / inserted / touched / failed) per arm;
+* ``evaluations.png`` - when some policy is evaluated beyond its own peg as trained (other pegs: transfer;
+  occlusion, pushes: robustness), every evaluation per peg, also tabled in comparison.md.
 
-Only finished stages are read (the newest manifest of each stage); nothing is recomputed, except with
+Only finished stages are read (the newest manifest of each stage), and only the stages of the spec that ran
+last in the work directory (its run.json: e.g. `vt run robustness --workdir runs/ablation-modalities` reuses
+the ablation's stages, and a comparison after it shows the robustness spec's); nothing is recomputed, except with
 ``probe=True``: then each arm's frozen representation is also probed (:func:`probe_representation`): how
 much of the peg tip's position relative to the hole - what a policy must know to find the hole - a
 linear map recovers from z.
@@ -34,6 +39,13 @@ from .policy import _read_jsonl as read_jsonl
 # The paper's simulation results (Lee et al. 2019, Fig. 9, square peg, 1.2k episodes of 500 steps).
 PAPER = {"all modalities": "about 77 % completed", "vision only (rgb, depth)": "about 49 % completed",
          "haptics only (ft, proprio)": "does not find the box"}
+PAPER_BY_SPEC = {  # what the paper reports for the other experiments (Lee et al. 2019, section VI)
+    "transfer": "The paper (Lee et al. 2019, simulation): the triangle policy on the unseen square peg drops from "
+                "92 % to 62 % completed; a new policy on the frozen triangle representation reaches 92 % on the "
+                "hexagonal peg.",
+    "robustness": "The paper (Lee et al. 2019): shown qualitatively - the full-model policy recovers from camera "
+                  "occlusion and from pushes on the arm.",
+}
 ORDER = ("completed", "inserted", "touched", "failed")  # the paper's categories, best first
 OUTCOME_COLOURS = {"completed": "#2a9d8f", "inserted": "#8ab17d", "touched": "#e9c46a", "failed": "#e76f51"}
 WINDOW = 25
@@ -69,12 +81,19 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
     """The numbers of every policy arm of a finished (or partly finished) run."""
     run_dir = Path(run_dir).expanduser()
     manifests = _manifests(run_dir)
+    record = run_dir / "run.json"
+    if record.is_file():  # the stages of the spec that ran last here (two specs may share a work directory)
+        names = {s["stage"] for s in json.loads(record.read_text(encoding="utf-8")).get("stages") or []}
+        if names:
+            manifests = {n: m for n, m in manifests.items() if n in names}
     policies = {n: m for n, m in manifests.items() if m.get("kind") == "train-policy"}
     if not policies:
         raise CompareError(f"{run_dir} has no finished train-policy stage yet; run the spec (vt run) first")
-    evals = {m["inputs"]["policy"]["stage"]: m for m in manifests.values()
-             if m.get("kind") == "eval" and (m.get("inputs") or {}).get("policy", {}).get("stage")
-             and not (m.get("config") or {}).get("occlude") and (m.get("config") or {}).get("push_step", -1) < 0}
+    evals: dict[str, list[dict]] = {}  # policy stage -> its eval stages' manifests
+    for m in sorted(manifests.values(), key=lambda m: m.get("started") or ""):
+        policy_stage = (m.get("inputs") or {}).get("policy", {}).get("stage") if m.get("kind") == "eval" else None
+        if policy_stage:
+            evals.setdefault(policy_stage, []).append(m)
     repr_evals = {m["inputs"]["model"]["stage"]: m for m in manifests.values()
                   if m.get("kind") == "eval-repr" and (m.get("inputs") or {}).get("model", {}).get("stage")}
     arms = []
@@ -105,13 +124,11 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
             "curve": [float(e["reward_percent"]) for e in episodes],
             "code_version": m.get("code_version"),
         }
-        ev = evals.get(name)
-        if ev is not None:
-            summary = json.loads(Path(ev["output"]["path"]).read_text(encoding="utf-8"))["overall"]
-            arm["eval"] = {k: summary[k] for k in ("episodes", "completion_rate", "reward_percent_mean",
-                                                   *OUTCOME_LABELS)}
-            arm["eval"]["stage"] = ev["stage"]
-            arm["eval"]["seed"] = (ev.get("config") or {}).get("seed")
+        arm["evaluations"] = [_evaluation(ev, meta["peg"]) for ev in evals.get(name, [])]
+        plain = [e for e in arm["evaluations"] if e["condition"] == "as trained" and e["pegs"] == [meta["peg"]]]
+        if plain:  # the arm's headline: its own peg, unperturbed
+            e = plain[0]
+            arm["eval"] = {**e["overall"], "stage": e["stage"], "seed": e["seed"]}
         rv = repr_evals.get(model_stage) if model_stage else None
         if rv is not None:
             arm["repr_eval"] = dict(rv.get("figures") or {})
@@ -121,6 +138,44 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
         r = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
         run = {"spec": r.get("spec"), "spec_path": r.get("spec_path"), "overrides": r.get("overrides")}
     return {"run_dir": str(run_dir), "run": run, "arms": arms}
+
+
+def _condition(options: dict) -> str:
+    parts = []
+    if options.get("occlude"):
+        start, end = options["occlude"]
+        parts.append(f"camera occluded, steps {start}-{end}")
+    if options.get("push_step", -1) is not None and options.get("push_step", -1) >= 0:
+        force = float(np.linalg.norm(options.get("push_force") or [0.0]))
+        parts.append(f"{force:g} N push at step {options['push_step']}")
+    return "; ".join(parts) or "as trained"
+
+
+def _evaluation(manifest: dict, trained_peg: str) -> dict[str, Any]:
+    """One eval stage of a policy: its condition (perturbations), and the outcome counts per peg and over all."""
+    result = json.loads(Path(manifest["output"]["path"]).read_text(encoding="utf-8"))
+    keys = ("episodes", "completion_rate", "reward_percent_mean", *OUTCOME_LABELS)
+    return {"stage": manifest["stage"], "seed": result.get("seed"), "trained_peg": trained_peg,
+            "condition": _condition(result.get("options") or {}), "pegs": list(result["pegs"]),
+            "by_peg": {peg: {k: v[k] for k in keys} for peg, v in result["pegs"].items()},
+            "overall": {k: result["overall"][k] for k in keys}}
+
+
+def evaluation_rows(data: dict[str, Any]) -> list[dict[str, Any]]:
+    """Every (policy, eval stage, peg) of the run: the rows of the evaluations table and plot."""
+    rows = []
+    for a in data["arms"]:
+        for e in a.get("evaluations") or []:
+            for peg, counts in e["by_peg"].items():
+                rows.append({"arm": a["stage"], "representation": a["representation"], "eval_stage": e["stage"],
+                             "trained_peg": a["peg"], "peg": peg, "condition": e["condition"], **counts})
+    return rows
+
+
+def _has_more_evaluations(data: dict[str, Any]) -> bool:
+    """Whether the run evaluates some policy beyond its own peg as trained (transfer, robustness)."""
+    return any(len(a.get("evaluations") or []) > 1 or any(e["pegs"] != [a["peg"]] for e in a["evaluations"])
+               for a in data["arms"] if a.get("evaluations"))
 
 
 def _pct(x) -> str:
@@ -167,8 +222,21 @@ def render_markdown(data: dict[str, Any]) -> str:
                       f"{p['episodes']} fresh episodes (half random, half heuristic, seed {p['seed']}), fitted on "
                       f"the first {p['fit_frames']} of {p['frames']} frames, R^2 on the rest (<= 0: nothing "
                       f"beyond the mean). A policy that must find the hole needs x and y."]
-    lines += ["", "The paper (Lee et al. 2019, simulation, square peg, 1.2k episodes of 500 steps): "
-              + "; ".join(f"{k}: {v}" for k, v in PAPER.items()) + ".", "",
+    if _has_more_evaluations(data):
+        lines += ["", "## Every evaluation", "",
+                  "Each policy's evaluation stages, per peg: unseen pegs (transfer) and perturbations (robustness); "
+                  "deterministic policy, the same seeds for every row of a stage.", "",
+                  "| policy | representation | trained on | evaluated on | condition | completed | inserted | touched | "
+                  "failed | reward % |", "|---|---|---|---|---|---|---|---|---|---|"]
+        for r in evaluation_rows(data):
+            n = r["episodes"]
+            seen = "" if r["peg"] == r["trained_peg"] else " (unseen)"
+            lines.append(f"| {r['arm']} | {r['representation']} | {r['trained_peg']} | {r['peg']}{seen} | "
+                         f"{r['condition']} | {r['completed']}/{n} | {r['inserted']}/{n} | {r['touched']}/{n} | "
+                         f"{r['failed']}/{n} | {r['reward_percent_mean']:.1f} |")
+        lines += ["", "![every evaluation](evaluations.png)"]
+    lines += ["", PAPER_BY_SPEC.get(spec, "The paper (Lee et al. 2019, simulation, square peg, 1.2k episodes of 500 "
+                                            "steps): " + "; ".join(f"{k}: {v}" for k, v in PAPER.items()) + "."), "",
               "![training curves](training_curves.png)", "", "![outcomes](outcomes.png)", "",
               "## Exact versions", ""]
     for a in arms:
@@ -206,21 +274,35 @@ def plot(data: dict[str, Any], out: Path) -> None:
     buf = _png(fig)
     atomic_write(out / "training_curves.png", buf)
 
-    fig = Figure(figsize=(7.5, 3.6), dpi=120)
+    shown = [a for a in arms if a.get("eval")]
+    atomic_write(out / "outcomes.png", _outcome_bars([a["stage"] for a in shown], [a["eval"] for a in shown]))
+    if _has_more_evaluations(data):
+        rows = evaluation_rows(data)
+        labels = [f"{r['arm']} on {r['peg']}" + ("" if r["condition"] == "as trained" else f" ({r['condition']})")
+                  for r in rows]
+        atomic_write(out / "evaluations.png", _outcome_bars(labels, rows))
+
+
+def _outcome_bars(names: list[str], counts: list[dict]) -> bytes:
+    """Horizontal stacked bars of the outcome shares (completed / inserted / touched / failed), one per name."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(7.5, 1.6 + 0.35 * max(len(names), 2)), dpi=120)
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    names = [a["stage"] for a in arms if a.get("eval")]
     left = np.zeros(len(names))
     for label in ORDER:
-        share = np.array([a["eval"][label] / max(a["eval"]["episodes"], 1) for a in arms if a.get("eval")])
+        share = np.array([c[label] / max(c["episodes"], 1) for c in counts])
         ax.barh(names, share, left=left, color=OUTCOME_COLOURS[label], label=label)
         left += share
     ax.set_xlim(0, 1)
     ax.set_xlabel("share of evaluation episodes")
+    ax.tick_params(axis="y", labelsize=7)
     ax.invert_yaxis()
     ax.legend(ncol=4, fontsize=8, loc="lower center", bbox_to_anchor=(0.5, 1.0))
     fig.tight_layout()
-    atomic_write(out / "outcomes.png", _png(fig))
+    return _png(fig)
 
 
 def _png(fig) -> bytes:
@@ -305,4 +387,6 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> di
     slim = {**data, "arms": [{k: v for k, v in a.items() if k != "curve"} for a in data["arms"]]}
     atomic_write(out / "comparison.json", (json.dumps(slim, indent=2) + "\n").encode("utf-8"))
     atomic_write(out / "comparison.md", render_markdown(data).encode("utf-8"))
+    slim["files"] = ["comparison.md", "comparison.json", "training_curves.png", "outcomes.png"] \
+        + (["evaluations.png"] if _has_more_evaluations(data) else [])
     return slim
