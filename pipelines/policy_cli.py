@@ -69,7 +69,8 @@ def cmd_train_policy(args) -> dict[str, Any]:
         log_std_init=args.log_std_init, reward_scale=args.reward_scale, z_norm_steps=args.z_norm_steps,
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
-        eval_episodes=args.eval_episodes, threads=args.threads, device=args.device)
+        eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
+        vec_env=args.vec_env)
     result = train_policy(args.encoder, args.out, config, resume=args.resume, progress=not args.quiet)
     m = result["metrics"] or {}
     print(f"trained {result['updates']} TRPO updates, {result['episodes']} episodes, {result['timesteps']} steps "
@@ -92,19 +93,24 @@ def cmd_bench_policy(args) -> dict[str, Any]:
     from vtrl.bench import bench_policy
 
     result = bench_policy(args.encoder, peg=args.peg, image_size=args.image_size, envs=args.envs, steps=args.steps,
-                          repeats=args.repeats, seed=args.seed, max_steps=args.max_steps, threads=args.threads)
+                          repeats=args.repeats, seed=args.seed, max_steps=args.max_steps, threads=args.threads,
+                          vec_env=args.vec_env)
     what = "privileged state" if result["encoder"] is None else f"frozen encoder {result['encoder']}"
+    batched = result.get("features_ms_per_obs_batched")
     print(f"bare env    {result['env_steps_per_s']:8.1f} steps/s  ({args.peg}, {result['image_size']} px, "
-          f"{args.envs} env{'s' if args.envs > 1 else ''}, random actions)")
+          f"{args.envs} env{'s' if args.envs > 1 else ''} in a {result['vec_env']} VecEnv, random actions)")
     print(f"TRPO loop   {result['trpo_steps_per_s']:8.1f} steps/s  ({what}; rollout "
           f"{result['rollout_steps_per_s']:.1f} steps/s, update {result['update_seconds']:.2f} s per "
-          f"{result['steps_per_run']} steps; features {result['features_ms_per_obs']:.2f} ms/obs)")
+          f"{result['steps_per_run']} steps; features {result['features_ms_per_obs']:.2f} ms/obs one at a time"
+          + (f", {batched:.2f} in batches of {args.envs}" if batched is not None else "") + ")")
     print(f"TRPO loop / bare env: {result['ratio']:.3f} (target >= {result['target_ratio']})")
     result["command"] = "bench policy"
     return result
 
 
 def cmd_compare(args) -> dict[str, Any]:
+    from pathlib import Path
+
     from vtrl.experiments import compare
 
     result = compare(args.run_dir, args.out, probe=args.probe)
@@ -113,14 +119,14 @@ def cmd_compare(args) -> dict[str, Any]:
         print(f"{a['stage']:<14} {a['representation']:<40} train reward {a['train_last50_reward_percent'] or 0:5.1f}%  "
               + (f"eval completed {ev['completed']}/{ev['episodes']}, reward {ev['reward_percent_mean']:.1f}%"
                  if ev else "not evaluated"))
-    print(f"wrote {args.out}/comparison.md, comparison.json, training_curves.png, outcomes.png")
+    print(f"wrote {', '.join(str(Path(args.out) / f) for f in result['files'])}")
     return result
 
 
 def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None) -> None:
     """Add `train-policy` (and, given the bench subparsers, `bench policy`) to the `vt` parser."""
     from vtdata.cell.shapes import PEG_SHAPES
-    from vtrl.encoded_env import PRIVILEGED_LAYOUT
+    from vtrl.encoded_env import PRIVILEGED_LAYOUT, VEC_ENVS
 
     def peg(text: str) -> str:
         if text not in PEG_SHAPES:
@@ -140,7 +146,11 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     p.add_argument("--seed", type=non_negative_int, default=0, help="seed (default: 0)")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder")
     p.add_argument("--envs", type=positive_int, default=1,
-                   help="parallel environments (>1: subprocesses, each with its own encoder copy; default: 1)")
+                   help="environments (default: 1)")
+    p.add_argument("--vec-env", choices=VEC_ENVS, default="subproc",
+                   help="with --envs > 1: subproc (one process per env, each with its own encoder copy; default) "
+                        "or dummy (all envs in this process, their observations encoded as one batch: see vt bench "
+                        "policy for which is faster on your machine)")
     p.add_argument("--max-steps", type=positive_int, default=500, help="episode time limit, 20 Hz steps (default: 500)")
     p.add_argument("--image-size", type=positive_int, default=None,
                    help="cell image pixels (default: the encoder's; must equal it; none: 32)")
@@ -192,6 +202,8 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     b.add_argument("--peg", type=peg, default="square")
     b.add_argument("--image-size", type=positive_int, default=None, help="default: the encoder's (none: 128)")
     b.add_argument("--envs", type=positive_int, default=1, help="environments on each side (default: 1)")
+    b.add_argument("--vec-env", choices=VEC_ENVS, default="subproc",
+                   help="with --envs > 1: subproc or dummy, on both sides (default: subproc)")
     b.add_argument("--steps", type=positive_int, default=1024, help="env steps per timed run (default: 1024)")
     b.add_argument("--repeats", type=positive_int, default=3, help="timed runs of each side (default: 3)")
     b.add_argument("--max-steps", type=positive_int, default=500)

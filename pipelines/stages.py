@@ -774,7 +774,7 @@ class TrainPolicy(_NeedsModule):
     special_inputs = {"model": ("none", "end-to-end")}
     output = "policy"
     resumable = True
-    unfingerprinted = ("threads", "device")
+    unfingerprinted = ("threads", "device", "vec_env")
 
     @classmethod
     def defaults(cls, spec_name, stage_name, upstream):

@@ -1,7 +1,7 @@
 """`vt bench policy`: the whole TRPO loop on the frozen encoder next to the bare env, side by side.
 
 Both sides are built once (start-up is not timed) with the same number of environments in the same kind of
-VecEnv, then timed alternately, ``repeats`` times each, after one untimed warm-up run each:
+VecEnv (DummyVecEnv for one env or ``vec_env="dummy"``, else SubprocVecEnv), then timed alternately, ``repeats`` times each, after one untimed warm-up run each:
 
 * bare env: the raw cell (dict observation, images rendered) stepped with random actions, no encoder, no
   policy - ``steps`` env steps;
@@ -10,7 +10,8 @@ VecEnv, then timed alternately, ``repeats`` times each, after one untimed warm-u
   and line search, critic epochs).
 
 Reported: medians of steps/s of each side, their ratio (TRPO loop / bare env), and the TRPO loop's split
-into rollout steps/s and seconds per update, plus the encoder's own ms per observation (timed separately).
+into rollout steps/s and seconds per update, plus the encoder's own ms per observation (timed separately,
+one at a time and, with several envs, in batches of ``envs`` as the training VecEnv encodes them).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ def _time_bare(venv, actions: np.ndarray, steps: int) -> float:
 
 def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = None, envs: int = 1,
                  steps: int = 512, repeats: int = 3, seed: int = 0, max_steps: int = 500,
-                 threads: int = 1) -> dict[str, Any]:
+                 threads: int = 1, vec_env: str = "subproc") -> dict[str, Any]:
     import torch
     from sb3_contrib import TRPO
     from stable_baselines3.common.callbacks import BaseCallback
@@ -59,7 +60,8 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     image_size = image_size or 128
     steps = max(steps, 2 * envs)
     config = PolicyConfig(peg=peg, episodes=1, seed=seed, envs=envs, max_steps=max_steps, image_size=image_size,
-                          steps_per_update=steps, batch_size=min(128, steps), threads=threads, eval_episodes=0)
+                          steps_per_update=steps, batch_size=min(128, steps), threads=threads, eval_episodes=0,
+                          vec_env=vec_env)
     from .policy import with_encoder_sensors
 
     config = with_encoder_sensors(config, features)
@@ -80,10 +82,21 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     for o in observations:
         features(o, info)
     features_ms = 1e3 * (time.perf_counter() - started) / len(observations)
+    batched_ms = None
+    if isinstance(features, EncoderFeatures) and envs > 1:  # as the VecEnv wrapper encodes: envs at once
+        groups = [[observations[(i + j) % len(observations)] for j in range(envs)] for i in range(16)]
+        for g in groups[:3]:
+            features.batch(g)
+        started = time.perf_counter()
+        for g in groups:
+            features.batch(g)
+        batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * envs)
     probe.close()
 
-    if envs == 1:
-        bare = DummyVecEnv([lambda: make_cell(options)])
+    if envs == 1 or vec_env == "dummy":
+        import functools
+
+        bare = DummyVecEnv([functools.partial(make_cell, options) for _ in range(envs)])
     else:
         import functools
 
@@ -141,6 +154,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         "steps_per_run": int(config.n_steps * envs),
         "repeats": repeats,
         "threads": threads,
+        "vec_env": "dummy" if envs == 1 else vec_env,
         "observation": features.describe() if hasattr(features, "describe") else {"kind": features.kind},
         "encoder": str(enc_dir) if enc_dir is not None else None,
         "env_steps_per_s": env_rate,
@@ -149,6 +163,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         "rollout_steps_per_s": statistics.median(rollout_rates),
         "update_seconds": statistics.median(update_s),
         "features_ms_per_obs": features_ms,
+        "features_ms_per_obs_batched": batched_ms,
         "runs": {"env_steps_per_s": bare_rates, "trpo_steps_per_s": loop_rates,
                  "rollout_steps_per_s": rollout_rates, "update_seconds": update_s},
         "target_ratio": 0.75,

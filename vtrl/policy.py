@@ -77,7 +77,7 @@ from vtdata.files import rng_state as _rng_state
 from vtdata.files import set_rng_state as _set_rng_state
 from vtdata.files import sha256 as _sha256
 
-from .encoded_env import (NORMALIZATION_FILE, EncoderFeatures, PrivilegedFeatures, make_features,
+from .encoded_env import (NORMALIZATION_FILE, VEC_ENVS, EncoderFeatures, PrivilegedFeatures, make_features,
                           read_normalization, wrap_features)
 
 FORMAT_VERSION = 1
@@ -93,7 +93,7 @@ CURVE_FILE = "training_curve.png"
 CARD_FILE = "README.md"
 ENCODER_FILES = ("checkpoint.json", "model.safetensors")
 # Fields that may differ on resume: how long, how often evaluated, how fast - not what is computed.
-RESUMABLE_FIELDS = ("episodes", "threads", "eval_every", "eval_episodes", "device")
+RESUMABLE_FIELDS = ("episodes", "threads", "eval_every", "eval_episodes", "device", "vec_env")
 
 
 class PolicyExistsError(FileExistsError, ValueError):
@@ -155,6 +155,7 @@ class PolicyConfig:
     eval_seed: int = 1_000_003
     threads: int = 1
     device: str = "cpu"
+    vec_env: str = "subproc"  # envs > 1: "subproc" (one process per env) or "dummy" (all in this one)
 
     def __post_init__(self):
         from vtdata.cell.shapes import PEG_SHAPES
@@ -184,6 +185,8 @@ class PolicyConfig:
         _number("clearance_mm", self.clearance_mm, 0.0, 20.0, strict_low=True)
         if not isinstance(self.device, str) or not self.device:
             raise ValueError(f"device must be a torch device name, got {self.device!r}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {', '.join(VEC_ENVS)}, got {self.vec_env!r}")
 
     @property
     def n_steps(self) -> int:
@@ -214,6 +217,8 @@ class PolicyConfig:
             d["privileged_without"] = list(self.privileged_without)
         else:
             d.pop("privileged_without")
+        if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
+            d.pop("vec_env")
         return d
 
     @classmethod
@@ -430,18 +435,23 @@ def make_cell(options: dict[str, Any]):
     return PegInsertionEnv(**options)
 
 
+RAW_CELL = "raw"  # make_training_env's features for a cell whose observation is encoded by the VecEnv wrapper
+
+
 def make_training_env(options: dict[str, Any], features, seed: int, rank: int, envs: int, start: int = 0,
                       reward_scale: float = 1.0, threads: int | None = None) -> gym.Env:
     """One training env: cell -> seeded resets -> features (z or privileged state) -> actions in [-1, 1]
-    -> scaled reward. `features`: an EncoderFeatures / PrivilegedFeatures, or an encoder directory / None
-    (built here: for subprocess workers)."""
+    -> scaled reward. `features`: an EncoderFeatures / PrivilegedFeatures, an encoder directory / None
+    (built here: for subprocess workers), or RAW_CELL (the cell's own dict observation: a
+    VecEncodedObservation encodes it)."""
     if threads is not None:
         import torch
 
         torch.set_num_threads(threads)
     env = make_cell(options)
     env = SeededEpisodes(env, seed, rank, envs, start)
-    env = wrap_features(env, make_features(features))
+    if not (isinstance(features, str) and features == RAW_CELL):
+        env = wrap_features(env, make_features(features))
     shape = env.action_space.shape
     env = gym.wrappers.RescaleAction(env, np.full(shape, -1.0, np.float32), np.full(shape, 1.0, np.float32))
     if reward_scale != 1.0:
@@ -451,15 +461,30 @@ def make_training_env(options: dict[str, Any], features, seed: int, rank: int, e
 
 def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts: list[int],
                  encoder_dir: Path | None):
-    """DummyVecEnv (envs = 1, features shared in-process) or SubprocVecEnv (spawned workers, each loading
-    the encoder from `encoder_dir`, one torch thread each)."""
+    """The training VecEnv of ``config.envs`` cells.
+
+    * one env, or vec_env "dummy": a DummyVecEnv in this process; a frozen encoder (EncoderFeatures) encodes
+      all envs' observations of a step as one batch (:class:`vtrl.vec_encoded.VecEncodedObservation`:
+      batching is what makes a CPU encoder cheap; with one env it is the per-env encoding bit for bit);
+    * vec_env "subproc" (default for envs > 1): a SubprocVecEnv of spawned workers, one torch thread each,
+      each encoding its own observations with its own copy of the encoder from `encoder_dir` (the encoders
+      run in parallel, one per core).
+
+    The privileged state and the end-to-end baseline's raw observation are made inside each env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-    if config.envs == 1:
-        return DummyVecEnv([functools.partial(make_training_env, options, features, config.seed, 0, 1, starts[0],
-                                              config.reward_scale)])
     from .end_to_end import RawFeatures
 
+    if config.envs == 1 or config.vec_env == "dummy":
+        batched = isinstance(features, EncoderFeatures)
+        fns = [functools.partial(make_training_env, options, RAW_CELL if batched else features, config.seed, j,
+                                 config.envs, starts[j], config.reward_scale) for j in range(config.envs)]
+        venv = DummyVecEnv(fns)
+        if batched:
+            from .vec_encoded import VecEncodedObservation
+
+            venv = VecEncodedObservation(venv, features)
+        return venv
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
         (str(encoder_dir) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
