@@ -697,7 +697,8 @@ class EvalReprConfig:
 
 
 EVAL_FIGURES = ("flow_epe_px", "flow_zero_epe_px", "contact_accuracy", "contact_majority_accuracy", "contact_f1",
-                "align_accuracy", "ee_error_mm", "ee_no_motion_error_mm", "frames")
+                "align_accuracy", "ee_error_mm", "ee_no_motion_error_mm", "touch_xy_error_mm",
+                "touch_xy_mean_baseline_mm", "frames")
 
 
 @register

@@ -109,6 +109,53 @@ def test_partner_and_next_position(samples, all_samples, stock_items):
     assert with_partner > 0
 
 
+def test_touch_targets_hand_computed():
+    """Tip at z 0.30, 0.20, 0.10, 0.05, 0.04 m, moving in x; the F/T label says frame 1's next cycle (so
+    frame 2) is in contact, and frame 3's (frame 4): frames 0 and 1 touch at frame 2's position, frames 2
+    and 3 at frame 4's, frame 4 (no contact after it) has no target."""
+    from vtdata.loader import touch_targets
+
+    ee = np.array([[0.00, 0, 0.30], [0.01, 0, 0.20], [0.02, 0, 0.10], [0.03, 0, 0.05], [0.04, 0, 0.04]])
+    ee_next = np.concatenate([ee[1:], ee[-1:]])
+    offset, valid = touch_targets(ee, ee_next, np.array([0.0, 1.0, 0.0, 1.0, 0.0]))
+    np.testing.assert_allclose(offset, [[0.02, 0, -0.20], [0.01, 0, -0.10], [0.02, 0, -0.06], [0.01, 0, -0.01],
+                                        [0, 0, 0]], atol=1e-7)
+    assert valid.tolist() == [1, 1, 1, 1, 0]
+    offset, valid = touch_targets(ee, ee_next, np.zeros(5))  # never touches: no target anywhere
+    assert not valid.any() and not offset.any()
+
+
+@pytest.fixture(scope="module")
+def touching(tmp_path_factory):
+    """One heuristic episode long enough to reach the box (contact-labelled frames mid-episode)."""
+    from vtdata.collect import CollectConfig, collect
+    from vtdata.labels import AlignmentParams
+
+    out = tmp_path_factory.mktemp("touching") / "ds"
+    collect(CollectConfig(policy="heuristic", pegs=("square",), episodes=1, seed=5, max_steps=40, image_size=32,
+                          alignment=AlignmentParams(seed=0)), out, workers=1)
+    samples = TrainingSamples(out)
+    return [samples[i] for i in range(len(samples))]
+
+
+def test_touch_targets_in_samples_follow_the_contact_labels(touching):
+    """Each sample's touch target is the tip position after the first contact-labelled frame from here on,
+    minus its own tip position (proprio and contact_next as the loader gives them, checked against the
+    stock reader above)."""
+    contact = [float(s["contact_next"]) for s in touching]
+    assert sum(contact) > 0  # the box is reached
+    for t, sample in enumerate(touching):
+        later = [j for j in range(t, len(touching)) if contact[j] > 0.5]
+        if not later:
+            assert sample["has_touch"].item() == 0.0 and not sample["touch_offset"].any()
+            continue
+        j = later[0]
+        touch = touching[j + 1]["proprio"][:3] if j + 1 < len(touching) else touching[j]["proprio"][:3]
+        assert sample["has_touch"].item() == 1.0
+        torch.testing.assert_close(sample["touch_offset"], touch - sample["proprio"][:3])
+    assert touching[0]["has_touch"].item() == 1.0 and touching[0]["touch_offset"][2] < -0.02  # it goes down
+
+
 def test_episode_subset(dataset, samples, all_samples):
     subset = TrainingSamples(dataset, episodes=[3, 1])
     assert subset.episodes == [1, 3]

@@ -1,5 +1,6 @@
 """Tests of the vtmodels model: shapes, parameter counts, modality removal, fusion, losses, overfitting."""
 
+import dataclasses
 import math
 
 import pytest
@@ -260,6 +261,32 @@ def test_frozen_encoders_get_no_gradient():
 
 
 # ---------------------------------------------------------------- losses
+def test_touch_head_only_when_weighted_and_its_loss_counts_rows_with_a_target():
+    from vtmodels.losses import TOUCH_SCALE_M
+    from vtmodels.train import model_config_to_dict
+
+    plain, touch = ModelConfig(z_dim=16, image_size=32), ModelConfig(z_dim=16, image_size=32, touch_weight=2.0)
+    assert MultimodalModel(plain).touch_head is None and "touch_weight" not in model_config_to_dict(plain)
+    m = MultimodalModel(touch)
+    assert model_config_to_dict(touch)["touch_weight"] == 2.0
+    extra = sum(p.numel() for p in m.touch_head.parameters())
+    assert extra == 16 * 128 + 128 + 128 * 64 + 64 + 64 * 3 + 3
+    assert sum(p.numel() for p in m.parameters()) - sum(p.numel() for p in MultimodalModel(plain).parameters()) \
+        == extra
+    b = 4
+    target = torch.tensor([[0.05, 0.0, -0.10], [0.0, 0.1, 0.0], [9.0, 9.0, 9.0], [0.02, -0.02, 0.01]])
+    has = torch.tensor([1.0, 1.0, 0.0, 1.0])  # row 2 has no target: its (absurd) value must not count
+    pred = target / TOUCH_SCALE_M
+    pred[2] = 0.0
+    pred[3, 0] += 1.0  # one unit (5 cm) off in x on row 3
+    outputs = {"contact_logit": torch.zeros(b), "ee_next": torch.zeros(b, 3), "touch_offset": pred}
+    batch = {"contact_next": torch.zeros(b), "ee_next": torch.zeros(b, 3), "touch_offset": target, "has_touch": has}
+    cfg = ModelConfig(z_dim=16, image_size=32, modalities=("proprio",), fusion="concat", touch_weight=2.0)
+    losses = compute_losses(outputs, batch, cfg)
+    assert losses["touch"].item() == pytest.approx(2.0 * 1.0 / (3 * 3))  # weight x one unit^2 / (3 rows x 3 axes)
+    assert "touch" not in compute_losses(outputs, batch, dataclasses.replace(cfg, touch_weight=0.0))
+
+
 def test_losses_zero_for_perfect_prediction():
     cfg = ModelConfig()
     big = 30.0

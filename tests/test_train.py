@@ -329,6 +329,36 @@ def test_eval_repr_against_hand_computed_baselines(straight, dataset):
     assert result["ee_error_mm"] > 0 and result["ee_no_motion_error_mm"] >= 0
 
 
+def test_touch_target_trains_and_is_evaluated_against_the_best_constant(tmp_path):
+    """vt's hindsight touch target: with touch_weight > 0 the loss has a touch term, the checkpoint records
+    the weight, and the held-out evaluation reports the touch error next to the best constant (the held-out
+    frames' mean offset), computed here by hand from the loader's samples."""
+    import numpy as np
+
+    from vtmodels.evaluate import evaluate
+
+    data = tmp_path / "ds"
+    collect(CollectConfig(policy="heuristic", pegs=("square",), episodes=2, seed=5, max_steps=40, image_size=32,
+                          alignment=AlignmentParams(seed=0)), data, workers=1)
+    model = ModelConfig(z_dim=16, image_size=32, touch_weight=1.0)
+    train(data, tmp_path / "m", TrainConfig(model=model, epochs=1, batch_size=8, val_fraction=0.5), progress=False)
+    meta = read_metadata(tmp_path / "m")
+    assert meta["model_config"]["touch_weight"] == 1.0
+    lines = [json.loads(x) for x in (tmp_path / "m" / "metrics.jsonl").read_text().splitlines()]
+    assert lines[-1]["train_touch"] > 0
+    result = evaluate(tmp_path / "m", data, progress=False)
+    samples = TrainingSamples(data, episodes=meta["split"]["val"])
+    offsets = np.array([samples[i]["touch_offset"].numpy() for i in range(len(samples))
+                        if samples[i]["has_touch"] > 0.5], np.float64)
+    assert result["touch_frames"] == len(offsets) > 0
+    const = offsets.mean(axis=0)
+    assert result["touch_mean_baseline_mm"] == pytest.approx(np.linalg.norm(offsets - const, axis=1).mean() * 1e3,
+                                                             rel=1e-4)
+    assert result["touch_xy_mean_baseline_mm"] == pytest.approx(
+        np.linalg.norm((offsets - const)[:, :2], axis=1).mean() * 1e3, rel=1e-4)
+    assert result["touch_error_mm"] > 0 and result["touch_xy_error_mm"] > 0
+
+
 def test_eval_repr_cli_writes_eval_json_and_the_card(straight, dataset, tmp_path):
     import shutil
 

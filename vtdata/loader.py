@@ -57,7 +57,28 @@ VIDEO_BACKENDS = ("auto", "torchcodec", "pyav")
 _SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
 _DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
-               "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
+               "touch_offset", "has_touch", "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
+
+
+def touch_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The hindsight touch target of every frame of one episode: where the tip will first be in contact,
+    relative to where it is now. For frame t, t* is the first t* >= t whose next control cycle is in contact
+    (contact_next[t*] = 1, the F/T heuristic's label); the target is ee_next[t*] - ee[t] (m, world axes) and
+    valid = 1; frames after an episode's last contact have no target (0, valid 0). Only the robot's own
+    records (tip positions, the F/T contact label) go in: self-supervised, no simulator ground truth. The
+    box is where the peg touches, so a model that predicts this from the current frame must locate the box
+    (and the hole a heuristic approach touches first) relative to the tip."""
+    n = len(contact_next)
+    offset = np.zeros((n, 3), np.float32)
+    valid = np.zeros(n, np.float32)
+    touch = -1
+    for t in range(n - 1, -1, -1):
+        if contact_next[t] > 0.5:
+            touch = t
+        if touch >= 0:
+            offset[t] = ee_next[touch] - ee[t]
+            valid[t] = 1.0
+    return offset, valid
 
 
 def _required_features(height: int, width: int) -> dict[str, tuple[str, tuple | None]]:
@@ -89,11 +110,12 @@ class _Episode:
     """One episode decoded into memory."""
 
     __slots__ = ("ref", "index", "state", "ft", "action", "flow", "flow_mask", "contact", "partner",
-                 "ee_next", "rgb", "depth", "tactile", "nbytes")
+                 "ee_next", "touch_offset", "has_touch", "rgb", "depth", "tactile", "nbytes")
 
     def nbytes_total(self) -> int:
         return sum(getattr(self, k).nbytes for k in ("index", "state", "ft", "action", "flow", "flow_mask",
-                                                      "contact", "partner", "ee_next", "rgb", "depth", "tactile")
+                                                      "contact", "partner", "ee_next", "touch_offset",
+                                                      "has_touch", "rgb", "depth", "tactile")
                    if getattr(self, k, None) is not None)
 
 
@@ -217,6 +239,8 @@ class TrainingSamples(Dataset):
     (3,); flow (2, H, W) (channels first: u columns right, v rows down, pixels);
     flow_mask (1, H, W) 0/1; contact_next (); ee_next (3,), the next frame's
     end-effector position in the same episode (the last frame: its own);
+    touch_offset (3,) m and has_touch () 1/0, the hindsight touch target
+    (:func:`touch_targets`: where the tip first touches from here on);
     ft_partner (32, 6) and proprio_partner (13,) of frame label.misaligned_partner
     (this frame's own where there is none); has_partner () 1/0 (all float32);
     episode_index, index () int64. A dataset with observation.tactile adds
@@ -360,6 +384,8 @@ class TrainingSamples(Dataset):
             "flow_mask": torch.from_numpy(ep.flow_mask[t].transpose(2, 0, 1).astype(np.float32, order="C")),
             "contact_next": torch.tensor(float(ep.contact[t]), dtype=torch.float32),
             "ee_next": _t(ep.ee_next[t]),
+            "touch_offset": _t(ep.touch_offset[t]),
+            "has_touch": torch.tensor(float(ep.has_touch[t]), dtype=torch.float32),
             "ft_partner": _t(ft_p),
             "proprio_partner": _t(state_p),
             "has_partner": torch.tensor(float(partner >= 0), dtype=torch.float32),
@@ -442,6 +468,7 @@ class TrainingSamples(Dataset):
             ep.tactile = rows[schema.TACTILE].reshape(n, 2, 3, *self.tactile_size).astype(np.float32, copy=False)
         ee = ep.state[:, :3]
         ep.ee_next = np.concatenate([ee[1:], ee[-1:]]) if n else ee.copy()
+        ep.touch_offset, ep.has_touch = touch_targets(ee, ep.ee_next, ep.contact)
         ep.rgb, ep.depth = rgb, depth
         for path, frames, channels in ((rgb_path, ep.rgb, 3), (depth_path, ep.depth, 1)):
             if tuple(frames.shape) != (n, channels, h, w):

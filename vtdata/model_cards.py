@@ -71,6 +71,8 @@ def _objectives(config: dict[str, Any]) -> list[dict[str, str]]:
     if has_alignment:
         add("alignment of haptics and vision (BCE: aligned + misaligned)", "align_weight", "misalign_weight")
     add("next end-effector position (MSE)", "ee_weight")
+    if float(config.get("touch_weight") or 0) > 0:
+        add("hindsight touch point relative to the tip (MSE, 5 cm units; vt's addition)", "touch_weight")
     if config.get("fusion") == "poe":
         add("KL to the N(0, I) prior", "kl_weight")
     return rows

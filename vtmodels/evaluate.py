@@ -15,6 +15,9 @@ Metrics, each next to the baseline that needs no model:
   frames with a partner), and over both together.
 * end effector: mean error ||ee_pred - ee_next|| in mm, next to the "no motion" baseline (the current
   position as the prediction).
+* hindsight touch (models with the touch head): mean error of the predicted touch offset in mm, over the
+  frames that have one, in 3-D and in the horizontal plane (x, y: where the box is), next to the best
+  constant (these frames' mean offset).
 """
 
 from __future__ import annotations
@@ -42,6 +45,7 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
 
     from vtdata.loader import TrainingSamples
 
+    from .losses import TOUCH_SCALE_M
     from .train import (_stats_tensors, check_dataset_for_model, default_cache_mb, load_checkpoint,
                         prepare_batch, resize_batch, resolve_dataset)
 
@@ -70,6 +74,7 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
     contact_pred, contact_true = [], []
     aligned_ok = misaligned_ok = misaligned_rows = 0
     ee_err, ee_still = [], []
+    touch_pred, touch_true = [], []
     bar = tqdm(total=n, desc="eval-repr", unit="frame", file=sys.stderr, disable=not progress, leave=False)
     with torch.no_grad():
         for lo in range(0, n, batch_size):
@@ -92,6 +97,10 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
             ee_pred = out["ee_next"] * ee_std + ee_mean
             ee_err.append(torch.linalg.vector_norm(ee_pred - raw["ee_next"], dim=1).numpy() * 1000)
             ee_still.append(torch.linalg.vector_norm(raw["proprio"][:, :3] - raw["ee_next"], dim=1).numpy() * 1000)
+            if config.has_touch:
+                has = raw["has_touch"] > 0.5
+                touch_pred.append((out["touch_offset"][has] * TOUCH_SCALE_M).numpy())
+                touch_true.append(raw["touch_offset"][has].numpy())
             bar.update(raw["contact_next"].shape[0])
     bar.close()
 
@@ -122,6 +131,15 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
         zero = zero_sum / max(pixels, 1.0)
         result.update(flow_epe_px=epe, flow_zero_epe_px=zero, flow_epe_ratio=epe / zero if zero > 0 else None,
                       flow_valid_pixels=int(pixels))
+    if config.has_touch and touch_true:
+        p, t = np.concatenate(touch_pred), np.concatenate(touch_true)
+        const = t.mean(axis=0) if len(t) else np.zeros(3)
+        result.update(touch_frames=int(len(t)),
+                      touch_error_mm=float(np.linalg.norm(p - t, axis=1).mean() * 1e3) if len(t) else None,
+                      touch_mean_baseline_mm=float(np.linalg.norm(const - t, axis=1).mean() * 1e3) if len(t) else None,
+                      touch_xy_error_mm=float(np.linalg.norm((p - t)[:, :2], axis=1).mean() * 1e3) if len(t) else None,
+                      touch_xy_mean_baseline_mm=float(np.linalg.norm((const - t)[:, :2], axis=1).mean() * 1e3)
+                      if len(t) else None)
     if config.has_alignment:
         result.update(align_accuracy_aligned=aligned_ok / n,
                       align_accuracy_misaligned=misaligned_ok / max(misaligned_rows, 1),

@@ -11,6 +11,7 @@
 * :class:`ContactHead` (Linear on the action-conditioned feature, logit of contact in the next step),
   :class:`AlignmentHead` (Linear on z, logit that the haptic and visual streams are aligned) and
   :class:`EndEffectorHead` (MLP z_dim-128-64-32-3 on the action-conditioned feature, next tip position).
+  :class:`TouchHead` (MLP z_dim-128-64-3 on z, the hindsight touch offset; vt's addition, off by default).
 """
 
 from __future__ import annotations
@@ -139,3 +140,22 @@ class EndEffectorHead(nn.Module):
 
     def forward(self, feature: torch.Tensor) -> torch.Tensor:
         return self.net(feature)
+
+
+class TouchHead(nn.Module):
+    """MLP z_dim-128-64-3 on z itself (no action) -> the hindsight touch offset (where the tip will first be
+    in contact, relative to now), in units of TOUCH_SCALE_M. On z rather than the action-conditioned feature:
+    the point is that the representation carries where the box is."""
+
+    def __init__(self, z_dim: int, hidden: tuple[int, ...] = (128, 64)):
+        super().__init__()
+        layers = []
+        cin = z_dim
+        for cout in hidden:
+            layers += [nn.Linear(cin, cout), nn.LeakyReLU(LEAKY_SLOPE)]
+            cin = cout
+        layers.append(nn.Linear(cin, 3))
+        self.net = nn.Sequential(*layers)
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return self.net(z)

@@ -37,6 +37,7 @@ from .heads import (
     ContactHead,
     EndEffectorHead,
     OpticalFlowDecoder,
+    TouchHead,
 )
 
 MODALITIES = ("rgb", "depth", "ft", "proprio", "tactile")
@@ -70,7 +71,11 @@ class ModelConfig:
 
     Loss weights (paper / released defaults): flow endpoint error (mean over valid pixels) 10,
     flow-mask BCE 1, contact BCE 1, alignment BCE 0.5 (aligned) + 0.5 (misaligned), end-effector
-    MSE 1, KL 0.05.
+    MSE 1, KL 0.05. ``touch_weight`` (default 0: off, the paper's objectives) adds vt's hindsight touch
+    target: a head on z predicts where the tip will first be in contact relative to now
+    (vtdata.loader.touch_targets; MSE in units of 5 cm over the frames that have one). The ablation found
+    that z trained on the paper's objectives does not say where the hole is (results/ablation), and a
+    policy cannot find the hole without it.
     """
 
     modalities: tuple[str, ...] = DEFAULT_MODALITIES
@@ -87,6 +92,7 @@ class ModelConfig:
     misalign_weight: float = 0.5
     ee_weight: float = 1.0
     kl_weight: float = 0.05
+    touch_weight: float = 0.0
 
     def __post_init__(self):
         mods = self.modalities
@@ -110,7 +116,7 @@ class ModelConfig:
         if self.image_size < 16:
             raise ValueError(f"image_size must be at least 16, got {self.image_size}")
         for name in ("flow_weight", "flow_mask_weight", "contact_weight", "align_weight",
-                     "misalign_weight", "ee_weight", "kl_weight"):
+                     "misalign_weight", "ee_weight", "kl_weight", "touch_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
@@ -123,6 +129,11 @@ class ModelConfig:
     def has_alignment(self) -> bool:
         """Alignment head and losses exist only with a vision and a haptic modality."""
         return any(m in self.modalities for m in VISION) and any(m in self.modalities for m in HAPTIC)
+
+    @property
+    def has_touch(self) -> bool:
+        """The hindsight touch head and loss (vt's addition to the paper's objectives) exist when weighted."""
+        return self.touch_weight > 0
 
     @property
     def haptic_modalities(self) -> tuple[str, ...]:
@@ -170,6 +181,7 @@ class MultimodalModel(nn.Module):
         self.contact_head = ContactHead(config.z_dim)
         self.align_head = AlignmentHead(config.z_dim) if config.has_alignment else None
         self.ee_head = EndEffectorHead(config.z_dim, config.ee_dim)
+        self.touch_head = TouchHead(config.z_dim) if config.has_touch else None
 
     # ------------------------------------------------------------------ parameter groups
     def representation_modules(self) -> list[nn.Module]:
@@ -251,6 +263,8 @@ class MultimodalModel(nn.Module):
         out["action_feature"] = feature
         out["contact_logit"] = self.contact_head(feature)
         out["ee_next"] = self.ee_head(feature)
+        if self.touch_head is not None:
+            out["touch_offset"] = self.touch_head(z)
         if self.flow_decoder is not None:
             out["flow"], out["flow_mask_logit"] = self.flow_decoder(feature, skips, tuple(batch["rgb"].shape[-2:]))
         if self.align_head is not None:

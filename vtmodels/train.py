@@ -148,6 +148,8 @@ class TrainConfig:
 def model_config_to_dict(config: ModelConfig) -> dict[str, Any]:
     d = dataclasses.asdict(config)
     d["modalities"] = list(config.modalities)
+    if not config.has_touch:  # models without vt's touch target keep the dict (and fingerprints) they had
+        d.pop("touch_weight")
     return d
 
 
@@ -596,6 +598,8 @@ def _denominator_keys(config: ModelConfig) -> tuple[str, ...]:
         keys += ["flow_pixels", "pixels"]
     if config.has_alignment:
         keys.append("partner_rows")
+    if config.has_touch:
+        keys.append("touch_rows")
     return tuple(keys)
 
 
@@ -670,6 +674,8 @@ def _term_names(config: ModelConfig) -> list[str]:
         names += ["align", "misalign"]
     if config.fusion == "poe":
         names.append("kl")
+    if config.has_touch:
+        names.append("touch")
     return sorted(names)
 
 
