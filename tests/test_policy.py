@@ -5,6 +5,7 @@ TRPO budgets (8-step episodes, 16-step updates)."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -320,6 +321,26 @@ def test_two_envs_in_subprocesses(encoder_dir, tmp_path):
     assert result["episodes"] >= 2 and meta["progress"]["timesteps"] == 16 * result["updates"]
     envs = {json.loads(x)["env"] for x in (tmp_path / "p2" / "episodes.jsonl").read_text().splitlines()}
     assert envs == {0, 1}
+
+
+def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encoder_dir, tmp_path):
+    """--vec-env dummy: both envs in this process, encoded as one batch. Its first rollout (same seeds, the
+    same untrained policy) gives the episodes the subprocess workers give, each encoding on its own, to
+    float rounding; how the envs ran is recorded only when not the default."""
+    config = _tiny(envs=2, episodes=2, eval_episodes=0)
+    train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
+    train_policy(encoder_dir, tmp_path / "dummy", dataclasses.replace(config, vec_env="dummy"), progress=False)
+    rows = {name: [json.loads(x) for x in (tmp_path / name / "episodes.jsonl").read_text().splitlines()]
+            for name in ("sub", "dummy")}
+    first = {name: sorted((r["env"], r["episode_return"]) for r in rs if r["timesteps"] <= 16)
+             for name, rs in rows.items()}
+    assert [e for e, _ in first["dummy"]] == [e for e, _ in first["sub"]] == [0, 1]
+    for (_, a), (_, b) in zip(first["dummy"], first["sub"]):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    assert "vec_env" not in read_policy_metadata(tmp_path / "sub")["policy_config"]
+    assert read_policy_metadata(tmp_path / "dummy")["policy_config"]["vec_env"] == "dummy"
+    with pytest.raises(ValueError, match="vec_env must be one of subproc, dummy"):
+        _tiny(vec_env="threads")
 
 
 # ------------------------------------------------------------------------------------------------ CLI

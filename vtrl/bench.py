@@ -1,7 +1,8 @@
 """`vt bench policy`: the whole TRPO loop on the frozen encoder next to the bare env, side by side.
 
 Both sides are built once (start-up is not timed) with the same number of environments in the same kind of
-VecEnv (DummyVecEnv for one env or ``vec_env="dummy"``, else SubprocVecEnv), then timed alternately, ``repeats`` times each, after one untimed warm-up run each:
+VecEnv (DummyVecEnv for one env or ``vec_env="dummy"``, else SubprocVecEnv), then timed alternately,
+``repeats`` times each, after one untimed warm-up run each:
 
 * bare env: the raw cell (dict observation, images rendered) stepped with random actions, no encoder, no
   policy - ``steps`` env steps;
@@ -11,7 +12,8 @@ VecEnv (DummyVecEnv for one env or ``vec_env="dummy"``, else SubprocVecEnv), the
 
 Reported: medians of steps/s of each side, their ratio (TRPO loop / bare env), and the TRPO loop's split
 into rollout steps/s and seconds per update, plus the encoder's own ms per observation (timed separately,
-one at a time and, with several envs, in batches of ``envs`` as the training VecEnv encodes them).
+one at a time and, with several envs in a DummyVecEnv, in batches of ``envs`` as the training VecEnv encodes
+them there).
 """
 
 from __future__ import annotations
@@ -83,7 +85,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         features(o, info)
     features_ms = 1e3 * (time.perf_counter() - started) / len(observations)
     batched_ms = None
-    if isinstance(features, EncoderFeatures) and envs > 1:  # as the VecEnv wrapper encodes: envs at once
+    if isinstance(features, EncoderFeatures) and envs > 1 and vec_env == "dummy":  # as VecEncodedObservation does
         groups = [[observations[(i + j) % len(observations)] for j in range(envs)] for i in range(16)]
         for g in groups[:3]:
             features.batch(g)
@@ -93,13 +95,11 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * envs)
     probe.close()
 
-    if envs == 1 or vec_env == "dummy":
-        import functools
+    import functools
 
+    if envs == 1 or vec_env == "dummy":
         bare = DummyVecEnv([functools.partial(make_cell, options) for _ in range(envs)])
     else:
-        import functools
-
         bare = SubprocVecEnv([functools.partial(make_cell, options) for _ in range(envs)], start_method="spawn")
     train_venv = make_vec_env(options, features, config, [0] * envs, enc_dir)
     try:
