@@ -102,7 +102,7 @@ def cmd_bench_policy(args) -> dict[str, Any]:
     print(f"TRPO loop   {result['trpo_steps_per_s']:8.1f} steps/s  ({what}; rollout "
           f"{result['rollout_steps_per_s']:.1f} steps/s, update {result['update_seconds']:.2f} s per "
           f"{result['steps_per_run']} steps; features {result['features_ms_per_obs']:.2f} ms/obs one at a time"
-          + (f", {batched:.2f} in batches of {args.envs}" if batched is not None else "") + ")")
+          + (f", {batched:.2f} in batches of {result['features_batch']}" if batched is not None else "") + ")")
     print(f"TRPO loop / bare env: {result['ratio']:.3f} (target >= {result['target_ratio']})")
     result["command"] = "bench policy"
     return result
@@ -149,8 +149,9 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="environments (default: 1)")
     p.add_argument("--vec-env", choices=VEC_ENVS, default="subproc",
                    help="with --envs > 1: subproc (one process per env, each with its own encoder copy; default) "
-                        "or dummy (all envs in this process, their observations encoded as one batch: see vt bench "
-                        "policy for which is faster on your machine)")
+                        "or dummy (all envs in this process, their observations encoded in two batches on a second "
+                        "thread, the first while the second half simulates; vt bench policy shows which is faster "
+                        "on your machine)")
     p.add_argument("--max-steps", type=positive_int, default=500, help="episode time limit, 20 Hz steps (default: 500)")
     p.add_argument("--image-size", type=positive_int, default=None,
                    help="cell image pixels (default: the encoder's; must equal it; none: 32)")

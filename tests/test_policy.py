@@ -124,51 +124,57 @@ def test_wrapper_rejects_a_missing_modality_and_another_image_size(encoder_dir):
         EncodedObservation(_DropDepth(PegInsertionEnv(image_size=32)), encoder_dir)
 
 
-def test_vec_encoded_observation_batches_what_each_env_would_encode(encoder_dir):
-    """Two raw cells in a DummyVecEnv, encoded as one batch per step: each env's z is the one-at-a-time z of
-    that env's own observation (to float rounding), the terminal observation of a truncated episode comes
-    back encoded too, and the encoder stays frozen."""
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
+@pytest.mark.parametrize("envs", [1, 3])
+def test_encoded_dummy_vec_env_gives_each_env_its_own_z(encoder_dir, envs):
+    """Raw cells in one process, encoded on a second thread in two halves (3 envs: a batch of 2, then 1):
+    each env's z is the one-at-a-time z of that env's own observation (bit for bit with one env, to float
+    rounding in a batch), the terminal observation of a truncated episode comes back encoded (the last
+    step's, not the new episode's first), and the encoder stays frozen."""
     from vtrl.encoded_env import EncoderFeatures
-    from vtrl.vec_encoded import VecEncodedObservation
+    from vtrl.vec_encoded import EncodedDummyVecEnv
 
     features = EncoderFeatures(encoder_dir)
-    cells = [PegInsertionEnv(image_size=32, max_steps=3) for _ in range(2)]
-    venv = VecEncodedObservation(DummyVecEnv([lambda c=c: c for c in cells]), features)
+    cells = [PegInsertionEnv(image_size=32, max_steps=3) for _ in range(envs)]
+    venv = EncodedDummyVecEnv([lambda c=c: c for c in cells], features)
     assert venv.observation_space == gym.spaces.Box(-np.inf, np.inf, (16,), np.float32)
+    assert venv.chunk == (1 if envs == 1 else 2)
     before = _params(venv.encoder)
     venv.seed(5)
+
+    def check(z):
+        for i, cell in enumerate(cells):
+            if envs == 1:
+                assert np.array_equal(z[i], features(cell._last_obs))
+            else:
+                np.testing.assert_allclose(z[i], features(cell._last_obs), rtol=1e-5, atol=1e-5)
+
     z = venv.reset()
-    assert z.shape == (2, 16) and z.dtype == np.float32
-    for i, cell in enumerate(cells):
-        np.testing.assert_allclose(z[i], features(cell._last_obs), rtol=1e-5, atol=1e-5)
-    assert not np.allclose(z[0], z[1])  # two different episodes, not one observation twice
-    actions = np.array([[0.004, 0.0, -0.002], [-0.003, 0.002, 0.0]])
+    assert z.shape == (envs, 16) and z.dtype == np.float32
+    check(z)
+    if envs > 1:
+        assert not np.allclose(z[0], z[1])  # different episodes, not one observation twice
+    actions = np.tile([[0.004, 0.0, -0.002]], (envs, 1)) * np.arange(1, envs + 1)[:, None]
     for step in range(3):
         last = [dict(c._last_obs) for c in cells]
         z, _r, dones, infos = venv.step(actions)
         if step < 2:
-            for i, cell in enumerate(cells):
-                np.testing.assert_allclose(z[i], features(cell._last_obs), rtol=1e-5, atol=1e-5)
-    assert dones.all()  # max_steps 3: both truncated, auto-reset
-    for i in range(2):
+            check(z)
+    assert dones.all()  # max_steps 3: all truncated and reset
+    check(z)  # the new episodes' first observations
+    for i in range(envs):
         t = infos[i]["terminal_observation"]
-        assert t.shape == (16,) and not np.allclose(t, z[i])  # the episode's last z, not the new episode's first
-        assert not np.allclose(t, features(last[i]))
+        assert t.shape == (16,) and not np.allclose(t, z[i]) and not np.allclose(t, features(last[i]))
     for k, v in _params(venv.encoder).items():
         assert torch.equal(before[k], v), k
     venv.close()
 
 
-def test_vec_encoded_observation_rejects_cells_the_encoder_cannot_read(encoder_dir):
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
+def test_encoded_dummy_vec_env_rejects_cells_the_encoder_cannot_read(encoder_dir):
     from vtrl.encoded_env import EncoderFeatures
-    from vtrl.vec_encoded import VecEncodedObservation
+    from vtrl.vec_encoded import EncodedDummyVecEnv
 
     with pytest.raises(EncoderMismatchError, match=r"64 px images but the encoder was trained on 32 px"):
-        VecEncodedObservation(DummyVecEnv([lambda: PegInsertionEnv(image_size=64)]), EncoderFeatures(encoder_dir))
+        EncodedDummyVecEnv([lambda: PegInsertionEnv(image_size=64)], EncoderFeatures(encoder_dir))
 
 
 def test_a_batch_of_one_is_the_single_observation_bit_for_bit(encoder_dir):

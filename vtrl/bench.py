@@ -12,8 +12,8 @@ VecEnv (DummyVecEnv for one env or ``vec_env="dummy"``, else SubprocVecEnv), the
 
 Reported: medians of steps/s of each side, their ratio (TRPO loop / bare env), and the TRPO loop's split
 into rollout steps/s and seconds per update, plus the encoder's own ms per observation (timed separately,
-one at a time and, with several envs in a DummyVecEnv, in batches of ``envs`` as the training VecEnv encodes
-them there).
+one at a time and, with several envs in a DummyVecEnv, in batches of half the envs as the training VecEnv
+encodes them there).
 """
 
 from __future__ import annotations
@@ -85,14 +85,15 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         features(o, info)
     features_ms = 1e3 * (time.perf_counter() - started) / len(observations)
     batched_ms = None
-    if isinstance(features, EncoderFeatures) and envs > 1 and vec_env == "dummy":  # as VecEncodedObservation does
-        groups = [[observations[(i + j) % len(observations)] for j in range(envs)] for i in range(16)]
+    chunk = -(-envs // 2)  # EncodedDummyVecEnv encodes the envs in two halves
+    if isinstance(features, EncoderFeatures) and chunk > 1 and vec_env == "dummy":
+        groups = [[observations[(i + j) % len(observations)] for j in range(chunk)] for i in range(16)]
         for g in groups[:3]:
             features.batch(g)
         started = time.perf_counter()
         for g in groups:
             features.batch(g)
-        batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * envs)
+        batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * chunk)
     probe.close()
 
     import functools
@@ -164,6 +165,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         "update_seconds": statistics.median(update_s),
         "features_ms_per_obs": features_ms,
         "features_ms_per_obs_batched": batched_ms,
+        "features_batch": chunk if batched_ms is not None else 1,
         "runs": {"env_steps_per_s": bare_rates, "trpo_steps_per_s": loop_rates,
                  "rollout_steps_per_s": rollout_rates, "update_seconds": update_s},
         "target_ratio": 0.75,

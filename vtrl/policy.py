@@ -435,15 +435,15 @@ def make_cell(options: dict[str, Any]):
     return PegInsertionEnv(**options)
 
 
-RAW_CELL = "raw"  # make_training_env's features for a cell whose observation is encoded by the VecEnv wrapper
+RAW_CELL = "raw"  # make_training_env's features for a cell whose observation the VecEnv encodes
 
 
 def make_training_env(options: dict[str, Any], features, seed: int, rank: int, envs: int, start: int = 0,
                       reward_scale: float = 1.0, threads: int | None = None) -> gym.Env:
     """One training env: cell -> seeded resets -> features (z or privileged state) -> actions in [-1, 1]
     -> scaled reward. `features`: an EncoderFeatures / PrivilegedFeatures, an encoder directory / None
-    (built here: for subprocess workers), or RAW_CELL (the cell's own dict observation: a
-    VecEncodedObservation encodes it)."""
+    (built here: for subprocess workers), or RAW_CELL (the cell's own dict observation: an
+    EncodedDummyVecEnv encodes it)."""
     if threads is not None:
         import torch
 
@@ -463,12 +463,11 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
                  encoder_dir: Path | None):
     """The training VecEnv of ``config.envs`` cells.
 
-    * one env, or vec_env "dummy": a DummyVecEnv in this process; a frozen encoder (EncoderFeatures) encodes
-      all envs' observations of a step as one batch (:class:`vtrl.vec_encoded.VecEncodedObservation`:
-      batching is what makes a CPU encoder cheap; with one env it is the per-env encoding bit for bit);
+    * one env, or vec_env "dummy": the envs in this process, one after another; a frozen encoder
+      (EncoderFeatures) encodes the first half's observations on a second thread while the second half
+      simulates (:class:`vtrl.vec_encoded.EncodedDummyVecEnv`; with one env: the per-env z bit for bit);
     * vec_env "subproc" (default for envs > 1): a SubprocVecEnv of spawned workers, one torch thread each,
-      each encoding its own observations with its own copy of the encoder from `encoder_dir` (the encoders
-      run in parallel, one per core).
+      each encoding its own observations with its own copy of the encoder from `encoder_dir`.
 
     The privileged state and the end-to-end baseline's raw observation are made inside each env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -476,15 +475,14 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
     from .end_to_end import RawFeatures
 
     if config.envs == 1 or config.vec_env == "dummy":
-        batched = isinstance(features, EncoderFeatures)
-        fns = [functools.partial(make_training_env, options, RAW_CELL if batched else features, config.seed, j,
+        encoded = isinstance(features, EncoderFeatures)
+        fns = [functools.partial(make_training_env, options, RAW_CELL if encoded else features, config.seed, j,
                                  config.envs, starts[j], config.reward_scale) for j in range(config.envs)]
-        venv = DummyVecEnv(fns)
-        if batched:
-            from .vec_encoded import VecEncodedObservation
+        if encoded:
+            from .vec_encoded import EncodedDummyVecEnv
 
-            venv = VecEncodedObservation(venv, features)
-        return venv
+            return EncodedDummyVecEnv(fns, features)
+        return DummyVecEnv(fns)
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
         (str(encoder_dir) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],

@@ -1,46 +1,80 @@
-"""The frozen encoder over a whole VecEnv: each step's K observations encoded as one batch.
+"""The frozen encoder over the training envs of one process, overlapped with the simulation.
 
-:class:`vtrl.encoded_env.EncodedObservation` encodes inside each env, one observation at a time; this
-wrapper sits on a VecEnv of raw cells (vt's training: a DummyVecEnv, vtrl.policy.make_vec_env) and encodes all K observations of a step in one forward pass in this process, plus the terminal
-observations sb3 bootstraps truncated episodes from, as a second batch. Batching is what makes the encoder
-cheap on a CPU: the 64 px model of the ablation costs about 1.7 ms an observation one at a time, about
-0.6 ms in a batch of 8 (one core). z is the one-at-a-time z to float rounding (a batched convolution sums
-in another order: about 3e-6 of a z of scale 7); a batch of one is bit for bit the same.
+With ``vec_env="dummy"`` (vtrl.policy.make_vec_env) all training cells step one after another in this
+process, as in sb3's DummyVecEnv, and their observations go to the frozen encoder on a second thread in two
+halves: the first half's observations are encoded as one batch while the second half simulates and renders
+(MuJoCo and the TorchScript-traced encoder both run without holding the GIL), then the second half's. On a
+machine with a core to spare, half the encoding leaves the critical path and the rest runs batched (the 64 px
+model: about 1.7 ms an observation one at a time, 0.5-0.7 ms in batches of 4-8). Measured on the 2-core CPU
+(vt bench policy, 16 envs): TRPO loop / bare env 0.82-0.84, against 0.76 with all of the encoding after the
+step (batched, not overlapped) and 0.72-0.74 one observation at a time on the thread.
+
+z is the one-at-a-time z to float rounding (a batched convolution sums in another order: about 3e-6 of a z
+of scale 7); with one env it is bit for bit the same. sb3 sees a VecEnv with ``Box(z_dim)`` observations;
+the terminal observations it bootstraps truncated episodes from are encoded too.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+from typing import Callable
+
+import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import DummyVecEnv
 
 from .encoded_env import EncoderFeatures
 
 
-class VecEncodedObservation(VecEnvWrapper):
-    """`venv`'s dict observations replaced by z = `features` (an EncoderFeatures), ``Box(z_dim)`` per env.
+class EncodedDummyVecEnv(DummyVecEnv):
+    """A DummyVecEnv of raw cells (dict observations) whose observations sb3 gets as z = `features` (an
+    EncoderFeatures), encoded on a background thread in batches of `chunk` envs as soon as they have stepped
+    (default: half the envs, rounded up).
 
     Raises EncoderMismatchError at construction when the cells cannot feed the encoder (a missing
     modality, another image size).
     """
 
-    def __init__(self, venv: VecEnv, features: EncoderFeatures):
-        features.check(venv.observation_space, "the vec env's cells")
-        super().__init__(venv, observation_space=features.space)
+    def __init__(self, env_fns: list[Callable[[], gym.Env]], features: EncoderFeatures, chunk: int | None = None):
+        super().__init__(env_fns)
+        features.check(self.observation_space, "the training cells")
         self.features = features
+        self.observation_space = features.space
+        self.chunk = int(chunk) if chunk else -(-self.num_envs // 2)
+        self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vt-encode")
+        self._waiting: list = []  # (env index, observation) not yet submitted
+        self._jobs: list = []  # (env indices, future of their z)
 
     @property
     def encoder(self):
         return self.features.encoder
 
-    def reset(self) -> np.ndarray:
-        return self.features.stacked(self.venv.reset())
+    def _submit(self) -> None:
+        if self._waiting:
+            index, observations = zip(*self._waiting)
+            self._jobs.append((index, self._encoder.submit(self.features.batch, list(observations))))
+            self._waiting = []
+
+    def _save_obs(self, env_idx: int, obs) -> None:  # called by DummyVecEnv's step_wait / reset, env by env
+        self._waiting.append((env_idx, obs))
+        if len(self._waiting) >= self.chunk:
+            self._submit()
+
+    def _obs_from_buf(self) -> np.ndarray:
+        self._submit()
+        z = np.empty((self.num_envs, self.features.dim), np.float32)
+        for index, job in self._jobs:
+            z[list(index)] = job.result()
+        self._jobs = []
+        return z
 
     def step_wait(self):
-        obs, rewards, dones, infos = self.venv.step_wait()
-        z = self.features.stacked(obs)
-        ended = [i for i, info in enumerate(infos) if "terminal_observation" in info]
-        if ended:
-            last = self.features.batch([infos[i]["terminal_observation"] for i in ended])
-            for k, i in enumerate(ended):
-                infos[i]["terminal_observation"] = last[k]
+        z, rewards, dones, infos = super().step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = self._encoder.submit(self.features, info["terminal_observation"]).result()
         return z, rewards, dones, infos
+
+    def close(self) -> None:
+        self._encoder.shutdown(wait=True)
+        super().close()
