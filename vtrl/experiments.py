@@ -380,7 +380,7 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> di
         for arm in data["arms"]:
             encoder_copy = Path(arm["policy_dir"]) / "encoder"  # the policy's copy of its frozen encoder
             if (encoder_copy / "checkpoint.json").is_file():
-                arm["probe"] = probe_representation(encoder_copy)
+                arm["probe"] = probe_representation(encoder_copy, peg=arm["peg"])
     out = Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
     plot(data, out)

@@ -3,7 +3,8 @@
 With ``vec_env="dummy"`` (vtrl.policy.make_vec_env) all training cells step one after another in this
 process, as in sb3's DummyVecEnv, and their observations go to the frozen encoder on a second thread in two
 halves: the first half's observations are encoded as one batch while the second half simulates and renders
-(MuJoCo and the TorchScript-traced encoder both run without holding the GIL), then the second half's. On a
+(MuJoCo and the TorchScript-traced encoder both run without holding the GIL), then the second half's, in
+this thread (nothing is left to overlap it with; with one env that is all of it). On a
 machine with a core to spare, half the encoding leaves the critical path and the rest runs batched (the 64 px
 model: about 1.7 ms an observation one at a time, 0.5-0.7 ms in batches of 4-8). Measured on the 2-core CPU
 (vt bench policy, 16 envs): TRPO loop / bare env 0.82-0.84, against 0.76 with all of the encoding after the
@@ -57,12 +58,15 @@ class EncodedDummyVecEnv(DummyVecEnv):
 
     def _save_obs(self, env_idx: int, obs) -> None:  # called by DummyVecEnv's step_wait / reset, env by env
         self._waiting.append((env_idx, obs))
-        if len(self._waiting) >= self.chunk:
+        if len(self._waiting) >= self.chunk and env_idx < self.num_envs - 1:
             self._submit()
 
     def _obs_from_buf(self) -> np.ndarray:
-        self._submit()
         z = np.empty((self.num_envs, self.features.dim), np.float32)
+        if self._waiting:  # the last envs' observations: nothing left to overlap with, encode them here
+            index, observations = zip(*self._waiting)
+            z[list(index)] = self.features.batch(list(observations))
+            self._waiting = []
         for index, job in self._jobs:
             z[list(index)] = job.result()
         self._jobs = []
@@ -72,7 +76,7 @@ class EncodedDummyVecEnv(DummyVecEnv):
         z, rewards, dones, infos = super().step_wait()
         for info in infos:
             if "terminal_observation" in info:
-                info["terminal_observation"] = self._encoder.submit(self.features, info["terminal_observation"]).result()
+                info["terminal_observation"] = self.features(info["terminal_observation"])
         return z, rewards, dones, infos
 
     def close(self) -> None:
