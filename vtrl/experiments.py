@@ -67,6 +67,15 @@ def _manifests(run_dir: Path) -> dict[str, dict]:
     return {name: m for name, m in found.items() if m and m.get("finished")}
 
 
+def _with_copy_config(encoder: dict, policy_dir: Path) -> dict:
+    """The policy's encoder identity with the full model config of its encoder copy, when it has one (older
+    policies recorded only modalities, fusion, z_dim and image size)."""
+    copy = policy_dir / "encoder" / "checkpoint.json"
+    if encoder.get("kind") != "encoder" or not copy.is_file():
+        return encoder
+    return {**encoder, "model_config": json.loads(copy.read_text(encoding="utf-8")).get("model_config") or {}}
+
+
 def _describe_encoder(encoder: dict) -> str:
     if encoder.get("kind") == "privileged":
         without = encoder.get("without")
@@ -74,7 +83,8 @@ def _describe_encoder(encoder: dict) -> str:
     if encoder.get("kind") == "end-to-end":
         return f"end-to-end ({'+'.join(encoder.get('modalities') or [])}, trained with the policy)"
     cfg = encoder.get("model_config") or {}
-    return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')})"
+    touch = ", + touch target" if float(cfg.get("touch_weight") or 0) > 0 else ""
+    return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')}{touch})"
 
 
 def collect_arms(run_dir: str | Path) -> dict[str, Any]:
@@ -105,7 +115,7 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
         arm: dict[str, Any] = {
             "stage": name,
             "policy_dir": str(policy_dir),
-            "representation": _describe_encoder(meta["encoder"]),
+            "representation": _describe_encoder(_with_copy_config(meta["encoder"], policy_dir)),
             "modalities": (meta["encoder"].get("model_config") or {}).get("modalities"),
             "encoder_stage": model_stage,
             "encoder_weights_sha256": meta["encoder"].get("weights_sha256"),

@@ -356,7 +356,8 @@ def encoder_identity(directory: Path, reference: str | None = None) -> dict[str,
         "dataset_immutable_id": dataset.get("immutable_id"),
         "dataset_reference": dataset.get("reference"),
         "dataset_path": dataset.get("path"),
-        "model_config": {k: model.get(k) for k in ("modalities", "fusion", "z_dim", "image_size")},
+        "model_config": {k: model.get(k) for k in ("modalities", "fusion", "z_dim", "image_size", "touch_weight")
+                         if k in model},
         "code_version": meta.get("code_version"),
         "copy": ENCODER_DIR,
     }
