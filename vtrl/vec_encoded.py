@@ -6,8 +6,8 @@ halves: the first half's observations are encoded as one batch while the second 
 (MuJoCo and the TorchScript-traced encoder both run without holding the GIL), then the second half's, in
 this thread (nothing is left to overlap it with; with one env that is all of it). On a
 machine with a core to spare, half the encoding leaves the critical path and the rest runs batched (the 64 px
-model: about 1.7 ms an observation one at a time, 0.5-0.7 ms in batches of 4-8). Measured on the 2-core CPU
-(vt bench policy, 16 envs): TRPO loop / bare env 0.82-0.84, against 0.76 with all of the encoding after the
+model: about 1.8 ms an observation one at a time, 0.7-1.0 ms in batches of 4-8). Measured on the 2-core CPU
+(16 envs): TRPO loop / bare env 0.77-0.84 in five runs, against 0.76 with all of the encoding after the
 step (batched, not overlapped) and 0.72-0.74 one observation at a time on the thread.
 
 z is the one-at-a-time z to float rounding (a batched convolution sums in another order: about 3e-6 of a z
