@@ -131,15 +131,17 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
         zero = zero_sum / max(pixels, 1.0)
         result.update(flow_epe_px=epe, flow_zero_epe_px=zero, flow_epe_ratio=epe / zero if zero > 0 else None,
                       flow_valid_pixels=int(pixels))
-    if config.has_touch and touch_true:
-        p, t = np.concatenate(touch_pred), np.concatenate(touch_true)
-        const = t.mean(axis=0) if len(t) else np.zeros(3)
-        result.update(touch_frames=int(len(t)),
-                      touch_error_mm=float(np.linalg.norm(p - t, axis=1).mean() * 1e3) if len(t) else None,
-                      touch_mean_baseline_mm=float(np.linalg.norm(const - t, axis=1).mean() * 1e3) if len(t) else None,
-                      touch_xy_error_mm=float(np.linalg.norm((p - t)[:, :2], axis=1).mean() * 1e3) if len(t) else None,
-                      touch_xy_mean_baseline_mm=float(np.linalg.norm((const - t)[:, :2], axis=1).mean() * 1e3)
-                      if len(t) else None)
+    if config.has_touch:
+        p = np.concatenate(touch_pred) if touch_pred else np.zeros((0, 3))
+        t = np.concatenate(touch_true) if touch_true else np.zeros((0, 3))
+        result["touch_frames"] = int(len(t))
+        if len(t):
+            def mm(d: np.ndarray) -> float:
+                return float(np.linalg.norm(d, axis=1).mean() * 1e3)
+
+            const = t.mean(axis=0)
+            result.update(touch_error_mm=mm(p - t), touch_mean_baseline_mm=mm(const - t),
+                          touch_xy_error_mm=mm((p - t)[:, :2]), touch_xy_mean_baseline_mm=mm((const - t)[:, :2]))
     if config.has_alignment:
         result.update(align_accuracy_aligned=aligned_ok / n,
                       align_accuracy_misaligned=misaligned_ok / max(misaligned_rows, 1),

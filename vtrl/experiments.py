@@ -17,7 +17,8 @@ own peg as trained is the arm's headline). It writes
 
 Only finished stages are read (the newest manifest of each stage), and only the stages of the spec that ran
 last in the work directory (its run.json: e.g. `vt run robustness --workdir runs/ablation-modalities` reuses
-the ablation's stages, and a comparison after it shows the robustness spec's); nothing is recomputed, except with
+the ablation's stages, and a comparison after it shows the robustness spec's); nothing is recomputed, except
+with
 ``probe=True``: then each arm's frozen representation is also probed (:func:`probe_representation`): how
 much of the peg tip's position relative to the hole - what a policy must know to find the hole - a
 linear map recovers from z.
@@ -155,9 +156,10 @@ def _condition(options: dict) -> str:
     if options.get("occlude"):
         start, end = options["occlude"]
         parts.append(f"camera occluded, steps {start}-{end}")
-    if options.get("push_step", -1) is not None and options.get("push_step", -1) >= 0:
+    step = options.get("push_step")
+    if step is not None and step >= 0:
         force = float(np.linalg.norm(options.get("push_force") or [0.0]))
-        parts.append(f"{force:g} N push at step {options['push_step']}")
+        parts.append(f"{force:g} N push at step {step}")
     return "; ".join(parts) or "as trained"
 
 
@@ -236,8 +238,8 @@ def render_markdown(data: dict[str, Any]) -> str:
         lines += ["", "## Every evaluation", "",
                   "Each policy's evaluation stages, per peg: unseen pegs (transfer) and perturbations (robustness); "
                   "deterministic policy, the same seeds for every row of a stage.", "",
-                  "| policy | representation | trained on | evaluated on | condition | completed | inserted | touched | "
-                  "failed | reward % |", "|---|---|---|---|---|---|---|---|---|---|"]
+                  "| policy | representation | trained on | evaluated on | condition | completed | inserted | "
+                  "touched | failed | reward % |", "|---|---|---|---|---|---|---|---|---|---|"]
         for r in evaluation_rows(data):
             n = r["episodes"]
             seen = "" if r["peg"] == r["trained_peg"] else " (unseen)"
