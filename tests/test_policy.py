@@ -177,18 +177,24 @@ def test_encoded_dummy_vec_env_rejects_cells_the_encoder_cannot_read(encoder_dir
         EncodedDummyVecEnv([lambda: PegInsertionEnv(image_size=64)], EncoderFeatures(encoder_dir))
 
 
-def test_a_batch_of_one_is_the_single_observation_bit_for_bit(encoder_dir):
-    """However a batch of one is built (one observation, or a VecEnv's stacked arrays), z is identical: the
-    policy's training (VecEnv) and its evaluation (one observation) see the same numbers."""
+def test_a_batch_of_one_is_the_encoders_own_batch_bit_for_bit(encoder_dir):
+    """The policy features give exactly the z of the encoder on a hand-built standard batch (channels
+    first, contiguous), for one observation and inside a batch of three to float rounding: training
+    (several envs) and evaluation (one observation) see the same numbers."""
     from vtrl.encoded_env import EncoderFeatures
 
     features = EncoderFeatures(encoder_dir)
     cell = PegInsertionEnv(image_size=32)
     obs, _ = cell.reset(seed=2)
-    single = features(obs)
-    stacked = {k: np.asarray(v)[None] for k, v in obs.items()}  # a [None] view: zero strides
-    assert np.array_equal(features.stacked(stacked)[0], single)
-    assert np.array_equal(features.batch([obs])[0], single)
+    hand = {"rgb": torch.from_numpy(obs["rgb"]).permute(2, 0, 1).float().div(255.0)[None].contiguous(),
+            "depth": torch.from_numpy(obs["depth"]).permute(2, 0, 1)[None].contiguous(),
+            "ft": torch.from_numpy(obs["ft"])[None].contiguous(),
+            "proprio": torch.from_numpy(obs["proprio"])[None].contiguous()}
+    with torch.no_grad():
+        expected = features.encoder(hand).numpy()[0]
+    assert np.array_equal(features(obs), expected)
+    others = [cell.step(np.array([0.003, 0.0, -0.002]))[0] for _ in range(2)]
+    np.testing.assert_allclose(features.batch([obs, *others])[0], expected, rtol=1e-5, atol=1e-5)
     cell.close()
 
 
@@ -475,8 +481,9 @@ def test_the_policy_sees_z_standardized_by_the_stored_random_action_statistics(t
     np.testing.assert_allclose(load_policy(plain["out_dir"]).features(obs), z, rtol=1e-6)
 
 
-def test_the_end_to_end_baseline_trains_its_encoder_and_reloads_exactly(tmp_path):
-    from vtrl.end_to_end import RawFeatures, trpo_class
+def test_the_end_to_end_baseline_trains_its_encoder_and_reloads_exactly(tmp_path, monkeypatch):
+    import vtrl.end_to_end as e2e
+    from vtrl.end_to_end import RawFeatures
     from vtrl.policy import PolicyRunner
 
     out = tmp_path / "e2e"
@@ -489,19 +496,14 @@ def test_the_end_to_end_baseline_trains_its_encoder_and_reloads_exactly(tmp_path
     torch.manual_seed(0)
     first = {}
 
-    class Spy(trpo_class()):
+    class Spy(e2e.EndToEndTRPO):
         def _setup_model(self):
             super()._setup_model()
             first.update({k: v.detach().clone() for k, v in self.policy.features_extractor.state_dict().items()})
 
-    import vtrl.end_to_end as e2e
-
-    saved = e2e._TRPO
-    e2e._TRPO = Spy
-    try:
-        result = train_policy("end-to-end", out, config, progress=False, on_update=on_update)
-    finally:
-        e2e._TRPO = saved
+    monkeypatch.setattr(e2e, "EndToEndTRPO", Spy)  # train_policy imports the class when it runs
+    result = train_policy("end-to-end", out, config, progress=False, on_update=on_update)
+    monkeypatch.undo()
     assert result["encoder"]["kind"] == "end-to-end" and result["updates"] >= 1
     # the encoder is the policy's: TRPO changed the CNN's weights (a frozen encoder's never move)
     conv = next(k for k in first if k.startswith("encoders.rgb") and k.endswith("weight"))

@@ -142,20 +142,10 @@ class EndEffectorHead(nn.Module):
         return self.net(feature)
 
 
-class TouchHead(nn.Module):
+class TouchHead(EndEffectorHead):
     """MLP z_dim-128-64-3 on z itself (no action) -> the hindsight touch offset (where the tip will first be
     in contact, relative to now), in units of TOUCH_SCALE_M. On z rather than the action-conditioned feature:
     the point is that the representation carries where the box is."""
 
-    def __init__(self, z_dim: int, hidden: tuple[int, ...] = (128, 64)):
-        super().__init__()
-        layers = []
-        cin = z_dim
-        for cout in hidden:
-            layers += [nn.Linear(cin, cout), nn.LeakyReLU(LEAKY_SLOPE)]
-            cin = cout
-        layers.append(nn.Linear(cin, 3))
-        self.net = nn.Sequential(*layers)
-
-    def forward(self, z: torch.Tensor) -> torch.Tensor:
-        return self.net(z)
+    def __init__(self, z_dim: int):
+        super().__init__(z_dim, 3, hidden=(128, 64))

@@ -102,38 +102,25 @@ def check_encoder_for_space(config, space: gym.spaces.Space, where: str = "the e
             raise EncoderMismatchError(f"{where}'s {m!r} observation is {tuple(sub.shape)}, the encoder needs {want}")
 
 
-def stacked_encoder_batch(stacked: dict, modalities) -> dict:
-    """Cell observations stacked along a first axis (a VecEnv's dict observation: rgb (K, S, S, 3) uint8,
-    depth (K, S, S, 1) m, ft (K, 32, 6), proprio (K, 13), tactile (K, 2, 3, R, C)) -> the FrozenEncoder's
-    batch: rgb (K, 3, S, S) in [0, 1], depth (K, 1, S, S) m, the rest as float32, raw (the encoder
-    normalizes)."""
+def as_encoder_batches(observations: list[dict], modalities) -> dict:
+    """Cell observations (rgb (S, S, 3) uint8, depth (S, S, 1) m, ft (32, 6), proprio (13,), tactile
+    (2, 3, R, C)) stacked into the FrozenEncoder's batch: rgb (K, 3, S, S) in [0, 1], depth (K, 1, S, S) m,
+    the rest as float32, raw (the encoder normalizes). Every tensor is fresh, with the standard strides (a
+    size-1 axis's included): oneDNN, and the traces FrozenEncoder makes, pick kernels by strides, and z must
+    not depend on how a batch was assembled (a zero-stride view gave z 3e-6 off)."""
     import torch
 
     out = {}
     for m in modalities:
-        x = torch.from_numpy(np.ascontiguousarray(stacked[m]))
+        x = torch.from_numpy(np.stack([np.asarray(o[m]) for o in observations]))
         if m == "rgb":
             x = x.permute(0, 3, 1, 2).float().div_(255.0)
         elif m == "depth":
             x = x.permute(0, 3, 1, 2).float()
         else:
             x = x.float()
-        # a fresh tensor with the standard strides (a size-1 axis's stride included): oneDNN (and the traces
-        # FrozenEncoder makes) pick kernels by strides, and the same z must come out however a batch was made
         out[m] = x.clone(memory_format=torch.contiguous_format)
     return out
-
-
-def as_encoder_batch(obs: dict, modalities) -> dict:
-    """One cell observation -> the FrozenEncoder's batch of one (see :func:`stacked_encoder_batch`)."""
-    return as_encoder_batches([obs], modalities)
-
-
-def as_encoder_batches(observations: list[dict], modalities) -> dict:
-    """Several cell observations stacked into one encoder batch (np.stack: a fresh array with ordinary strides;
-    a ``[None]`` view has a zero stride, and a TorchScript trace made on that takes another kernel path)."""
-    return stacked_encoder_batch({m: np.stack([np.asarray(o[m]) for o in observations]) for m in modalities},
-                                 modalities)
 
 
 NORMALIZATION_FILE = "z_normalization.json"
@@ -202,14 +189,10 @@ class EncoderFeatures:
 
     def batch(self, observations: list[dict]) -> np.ndarray:
         """z of several observations, encoded as one batch: (len(observations), z_dim)."""
-        return self.stacked({m: np.stack([np.asarray(o[m]) for o in observations]) for m in self.modalities})
-
-    def stacked(self, stacked: dict) -> np.ndarray:
-        """z of observations stacked along a first axis (a VecEnv's dict observation): (K, z_dim)."""
         import torch
 
         with torch.no_grad():
-            z = self.encoder(stacked_encoder_batch(stacked, self.modalities))
+            z = self.encoder(as_encoder_batches(observations, self.modalities))
         z = z.detach().cpu().numpy().astype(np.float32, copy=False)
         if self.normalization is not None:
             mean, std = self.normalization

@@ -14,7 +14,7 @@ It answers the paper's question "what does the two-stage method buy?" at the sam
 
 Cost: TRPO's conjugate gradient runs Hessian-vector products through the whole CNN, so an update costs
 minutes on a CPU (``vt train-policy`` prints steps/s); that is the price the paper's frozen
-representation avoids. :func:`trpo_class` takes the actor gradients in one backward pass (sb3-contrib
+representation avoids. :class:`EndToEndTRPO` takes the actor gradients in one backward pass (sb3-contrib
 takes one per parameter tensor: 54 -> 33 s for a 128-step update here); sb3-contrib's
 ``sub_sampling_factor`` would cut more but does not take dict observations.
 """
@@ -143,11 +143,3 @@ class EndToEndTRPO(TRPO):
         policy_objective_gradients = th.cat([(o if o is not None else th.zeros_like(p)).reshape(-1)
                                              for p, o in zip(actor_params, objective_grads)])
         return actor_params, policy_objective_gradients, grad_kl, grad_shape
-
-
-_TRPO = None  # a test may put a subclass here
-
-
-def trpo_class():
-    """The TRPO class end-to-end policies train and load with (EndToEndTRPO)."""
-    return _TRPO or EndToEndTRPO

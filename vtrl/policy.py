@@ -567,9 +567,7 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
     _verify(directory, meta)
     config = PolicyConfig.from_dict(meta["policy_config"])
     if meta["encoder"]["kind"] == "end-to-end":
-        from .end_to_end import trpo_class
-
-        algorithm = trpo_class()
+        from .end_to_end import EndToEndTRPO as algorithm
     else:
         from sb3_contrib import TRPO as algorithm
     model = algorithm.load(directory / SB3_FILE, device=get_device(device))
@@ -778,12 +776,12 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
                              log_std_init=config.log_std_init)
         policy_type = "MlpPolicy"
         if identity["kind"] == "end-to-end":
+            from .end_to_end import EndToEndTRPO
             from .end_to_end import policy_kwargs as e2e_kwargs
-            from .end_to_end import trpo_class
 
             policy_type, policy_kwargs = "MultiInputPolicy", e2e_kwargs(config.image_size, config.net_arch,
                                                                         config.log_std_init)
-            TRPO = trpo_class()
+            TRPO = EndToEndTRPO
         if stored is None:
             model = TRPO(policy_type, venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
                          batch_size=config.batch_size, gamma=config.gamma, gae_lambda=config.gae_lambda,

@@ -29,19 +29,19 @@ from .encoded_env import EncoderFeatures
 
 class EncodedDummyVecEnv(DummyVecEnv):
     """A DummyVecEnv of raw cells (dict observations) whose observations sb3 gets as z = `features` (an
-    EncoderFeatures), encoded on a background thread in batches of `chunk` envs as soon as they have stepped
-    (default: half the envs, rounded up).
+    EncoderFeatures): the first half of the envs (rounded up) encoded as one batch on a background thread as
+    soon as they have stepped, the rest in this thread after the last one.
 
     Raises EncoderMismatchError at construction when the cells cannot feed the encoder (a missing
     modality, another image size).
     """
 
-    def __init__(self, env_fns: list[Callable[[], gym.Env]], features: EncoderFeatures, chunk: int | None = None):
+    def __init__(self, env_fns: list[Callable[[], gym.Env]], features: EncoderFeatures):
         super().__init__(env_fns)
         features.check(self.observation_space, "the training cells")
         self.features = features
         self.observation_space = features.space
-        self.chunk = int(chunk) if chunk else -(-self.num_envs // 2)
+        self.chunk = -(-self.num_envs // 2)  # envs in the batch encoded while the others step
         self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vt-encode")
         self._waiting: list = []  # (env index, observation) not yet submitted
         self._jobs: list = []  # (env indices, future of their z)

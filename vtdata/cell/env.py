@@ -160,7 +160,7 @@ class CellConfig:
                 raise ValueError(f"occlude must be (start, end) steps with 0 <= start < end, got {self.occlude!r}")
         if self.push_step is not None and self.push_step < 0:
             raise ValueError(f"push_step must be >= 0 or None, got {self.push_step!r}")
-        if not (isinstance(self.tactile, bool)):
+        if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
         if len(tuple(self.tactile_size)) != 2 or not all(
                 isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 64
