@@ -23,7 +23,17 @@ def test_alignment_above_the_hole():
 
 def test_insertion_grows_with_depth():
     assert staged_reward(np.array([0.0, 0.0, -0.019]), H) == pytest.approx(4.0 + 2 * 0.019 / 0.038)  # 5.0
-    assert staged_reward(np.array([0.0, 0.0, -0.001]), H) == pytest.approx(4.0 + 2 * 0.001 / 0.038)
+    assert staged_reward(np.array([0.0, 0.0, -0.003]), H) == pytest.approx(4.0 + 2 * 0.003 / 0.038)
+
+
+def test_a_peg_tilted_into_the_mouth_on_the_box_top_is_not_inserted():
+    # Measured: a policy pressing a square peg on the box top 3.3 mm off the axis sat at s_z = -0.3 mm, paid
+    # 4.01 a step as "inserted" with insert_depth 0. Above the 2 mm insert depth it is alignment: 2 - 100 |s_xy|.
+    s = np.array([-0.0033, 0.0, -0.0003])
+    assert staged_reward(s, H) == pytest.approx(2.0 - 100 * 0.0033)  # 1.67
+    assert staged_reward(s, H, RewardParams(insert_depth=0.0)) == pytest.approx(4.0 + 2 * 0.0003 / 0.038)
+    assert staged_reward(np.array([0.0, 0.0, -0.0021]), H) == pytest.approx(4.0 + 2 * 0.0021 / 0.038)
+    assert staged_reward(np.array([0.0, 0.0, -0.0019]), H) == pytest.approx(2.0)
 
 
 def test_completion_within_eps2_of_the_bottom():
@@ -40,6 +50,8 @@ def test_below_the_mouth_but_beside_the_box_is_reaching():
 def test_reward_params_reject_non_positive():
     with pytest.raises(ValueError, match="eps1"):
         RewardParams(eps1=0.0)
+    with pytest.raises(ValueError, match="insert_depth"):
+        RewardParams(insert_depth=-0.001)
 
 
 @pytest.mark.parametrize(

@@ -12,6 +12,7 @@ Observation (dict):
 - "rgb": (S, S, 3) uint8, the fixed camera "front" (S = image_size).
 - "depth": (S, S, 1) float32, metres along the camera's optical axis, at most
   MAX_DEPTH (3 m; the sky reads 3 m).
+  (Neither with camera=False: nothing is rendered, for policies on the privileged state.)
 - "ft": (32, 6) float32, the last 32 wrist F/T readings at 1 kHz, oldest first:
   force (N) then torque (N m) that the environment exerts on the tool (peg),
   in the sensor frame, tared at reset, with Gaussian noise. The sensor frame is
@@ -114,6 +115,7 @@ class CellConfig:
     tactile_size: tuple[int, int] = (16, 16)  # taxels per pad (rows, columns)
     tactile_fov: tuple[float, float] = (30.0, 30.0)  # degrees, half-angles across / towards the peg
     tactile_noise: float = 0.02  # N, standard deviation per taxel and channel
+    camera: bool = True  # False: no rendering, the observation has no rgb / depth (privileged-state policies)
 
     def __post_init__(self):
         if self.peg not in PEG_SHAPES:
@@ -162,6 +164,8 @@ class CellConfig:
             raise ValueError(f"push_step must be >= 0 or None, got {self.push_step!r}")
         if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
+        if not isinstance(self.camera, bool):
+            raise ValueError(f"camera must be true or false, got {self.camera!r}")
         if len(tuple(self.tactile_size)) != 2 or not all(
                 isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 64
                 for n in self.tactile_size):
@@ -227,7 +231,7 @@ class PegInsertionEnv(gym.Env):
         self._sensor_buffer = np.zeros((PHYSICS_PER_STEP, 7))
         self.hole_radius = PegGeometry(cfg.peg, cfg.peg_size).inscribed_radius + cfg.clearance_mm / 2000.0
         self.controller = OperationalSpaceController(m, "peg_tip", cfg.gains, POSTURE)
-        self.renderer = CameraRenderer(m, "front", cfg.image_size)
+        self.renderer = CameraRenderer(m, "front", cfg.image_size) if cfg.camera else None
 
         s = cfg.image_size
         spaces = {
@@ -236,6 +240,8 @@ class PegInsertionEnv(gym.Env):
             "ft": gym.spaces.Box(-np.inf, np.inf, (FT_WINDOW, 6), np.float32),
             "proprio": gym.spaces.Box(-np.inf, np.inf, (PROPRIO_DIM,), np.float32),
         }
+        if not cfg.camera:
+            del spaces["rgb"], spaces["depth"]
         self._tactile_view = None
         if cfg.tactile:
             rows, cols = (int(n) for n in cfg.tactile_size)
@@ -414,17 +420,16 @@ class PegInsertionEnv(gym.Env):
 
     def _observation(self) -> dict[str, np.ndarray]:
         d = self.data
-        rgb, depth = self.renderer.render(d)
         cfg = self.config
-        if cfg.occlude is not None and cfg.occlude[0] <= self._step < cfg.occlude[1]:
-            rgb = np.zeros_like(rgb)
-            depth = np.zeros_like(depth)
-        obs = {
-            "rgb": rgb,
-            "depth": depth[..., None],
-            "ft": self._ft_window.astype(np.float32),
-            "proprio": self._proprio().astype(np.float32),
-        }
+        obs = {}
+        if cfg.camera:
+            rgb, depth = self.renderer.render(d)
+            if cfg.occlude is not None and cfg.occlude[0] <= self._step < cfg.occlude[1]:
+                rgb = np.zeros_like(rgb)
+                depth = np.zeros_like(depth)
+            obs = {"rgb": rgb, "depth": depth[..., None]}
+        obs["ft"] = self._ft_window.astype(np.float32)
+        obs["proprio"] = self._proprio().astype(np.float32)
         if self._tactile_view is not None:
             obs["tactile"] = self.tactile_reading()
         return obs
@@ -507,6 +512,8 @@ class PegInsertionEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        if self.renderer is None:
+            raise RuntimeError("this cell was made with camera=False: it renders nothing")
         return self.renderer.render(self.data)[0]
 
     def close(self):

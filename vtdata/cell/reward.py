@@ -6,13 +6,18 @@ the hole's mouth, world axes, metres); the target is (0, 0, -h_d), the bottom.
 Reward (per 20 Hz step), with |s_xy| the tip's horizontal distance from the hole axis:
 
     completion  10                                    if aligned and h_d - |s_z| <= eps2 (s_z < 0)
-    insertion   4 - 2 s_z / (h_d - eps2)  in [4, 6]   if aligned and s_z < 0
+    insertion   4 - 2 s_z / (h_d - eps2)  in [4, 6]   if aligned and s_z < -d_i
     alignment   2 - c_a |s_xy|            in [1, 2]   if aligned (|s_xy| <= eps1)
     reaching    c_r - c_r/2 (tanh(lam |s|) + tanh(lam |s_xy|))  otherwise, in (0, c_r]
 
 The paper states the cases without constants and without requiring alignment for
 insertion; here insertion and completion also need |s_xy| <= eps1, so that a
-tip that slips down beside the box is not paid as if it were in the hole.
+tip that slips down beside the box is not paid as if it were in the hole, and
+insertion needs the tip d_i (insert_depth, 2 mm: the outcome's "inserted") below
+the mouth: a peg resting on the box top across the hole's edge tilts a few tenths
+of a millimetre into the mouth, and with d_i = 0 (vt before 0.2) that paid 4 per
+step for sitting there - more than alignment ever pays, a trap in which the
+learned policies stayed pressing on the edge.
 """
 
 from __future__ import annotations
@@ -34,11 +39,14 @@ class RewardParams:
     c_a: float = 100.0  # 1/m, alignment slope: 2 at the axis, 1 at eps1
     eps2: float = 0.002  # m, completion tolerance above the hole bottom
     r_completion: float = 10.0  # reward of a completed insertion (the maximum per step)
+    insert_depth: float = 0.002  # m, the tip this far below the mouth is paid as inserted (0: vt before 0.2)
 
     def __post_init__(self):
         for name in ("c_r", "lam", "eps1", "c_a", "eps2", "r_completion"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"reward parameter {name} must be > 0, got {getattr(self, name)!r}")
+        if not 0.0 <= self.insert_depth < 0.05:
+            raise ValueError(f"reward parameter insert_depth must be in [0, 0.05) m, got {self.insert_depth!r}")
 
 
 def staged_reward(s: np.ndarray, hole_depth: float, params: RewardParams = RewardParams()) -> float:
@@ -46,9 +54,9 @@ def staged_reward(s: np.ndarray, hole_depth: float, params: RewardParams = Rewar
     sx, sy, sz = (float(v) for v in s)
     r_xy = math.hypot(sx, sy)
     aligned = r_xy <= params.eps1
-    if aligned and sz < 0.0:
-        if hole_depth - abs(sz) <= params.eps2:
-            return params.r_completion
+    if aligned and sz < 0.0 and hole_depth - abs(sz) <= params.eps2:
+        return params.r_completion
+    if aligned and sz < -params.insert_depth:
         return 4.0 - 2.0 * sz / (hole_depth - params.eps2)
     if aligned:
         return 2.0 - params.c_a * r_xy
