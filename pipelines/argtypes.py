@@ -32,3 +32,4 @@ def number(text: str) -> float:
 positive_int = bounded(int, 1, False, "a whole number >= 1")
 non_negative_int = bounded(int, 0, False, "a whole number >= 0")
 positive_float = bounded(float, 0.0, True, "a finite number > 0")
+non_negative_float = bounded(float, 0.0, False, "a finite number >= 0")

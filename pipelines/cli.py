@@ -20,7 +20,7 @@ from vtdata.policies import POLICY_NAMES
 
 from vtdata.files import json_default
 
-from pipelines.argtypes import non_negative_int, positive_float, positive_int
+from pipelines.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 
 class UsageError(Exception):
     """Bad input from the user: the message names the value and what is allowed."""
@@ -130,10 +130,20 @@ def cmd_eval(args) -> dict:
         options["image_size"] = trained.config.image_size if args.image_size is None else args.image_size
         options["max_steps"] = trained.config.max_steps
         options.update(trained.config.sensor_options())
+        options.update(trained.config.placement_options())
+        if trained.features.kind == "privileged" and args.record is None:
+            options["camera"] = False  # the privileged state uses no image
     elif args.image_size is not None:
         options["image_size"] = args.image_size
     if args.max_steps is not None:
         options["max_steps"] = args.max_steps
+    if args.box_range_mm is not None:
+        from vtrl.policy import PolicyConfig
+
+        try:
+            options.update(PolicyConfig(box_range_mm=args.box_range_mm).placement_options())
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
     if args.occlude is not None:
         options["occlude"] = args.occlude
     if args.push is not None:
@@ -238,6 +248,7 @@ def cmd_collect(args) -> dict:
         config = CollectConfig(
             policy=args.policy, pegs=tuple(args.peg), episodes=args.episodes, seed=args.seed,
             first_episode=args.first_episode, heuristic_share=args.heuristic_share, max_steps=args.max_steps,
+            settle_steps=args.settle_steps,
             clearance_mm=args.clearance_mm, image_size=args.image_size,
             tactile=args.tactile, tactile_size=args.tactile_size, tactile_noise=args.tactile_noise,
             contact=ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n),
@@ -419,6 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--clearance-mm", type=positive_float, default=2.0,
                     help="diametral hole clearance in mm (default: 2.0, as in the paper)")
     ev.add_argument("--max-steps", type=positive_int, default=None, help="time limit in 20 Hz steps (default: 500)")
+    ev.add_argument("--box-range-mm", type=non_negative_float, default=None, metavar="MM",
+                    help="box placements within +-MM of the centre of the cell's range (0: fixed; default: a trained "
+                         "policy's own, else the cell's 120 x 240 mm)")
     ev.add_argument("--occlude", type=step_window, default=None, metavar="START:END",
                     help="black out the camera for steps START..END-1")
     ev.add_argument("--push", type=push_spec, default=None, metavar="STEP:FORCE_N",
@@ -458,6 +472,10 @@ def build_parser() -> argparse.ArgumentParser:
     co.add_argument("--heuristic-share", type=float, default=0.5,
                     help="mixed: share of episodes driven by the heuristic (default: 0.5)")
     co.add_argument("--max-steps", type=positive_int, default=250, help="steps per episode at most (default: 250)")
+    co.add_argument("--settle-steps", type=non_negative_int, default=0, metavar="N",
+                    help="a completed episode goes on N more steps, the peg pressed on the hole's floor, so that the "
+                         "robot's own F/T contact at the floor's height marks the completion (the hindsight hole "
+                         "target needs it; default: 0, stop at completion)")
     co.add_argument("--clearance-mm", type=positive_float, default=2.0)
     co.add_argument("--image-size", type=positive_int, default=128)
     co.add_argument("--tactile", action="store_true",

@@ -67,6 +67,7 @@ def cmd_train_policy(args) -> dict[str, Any]:
         image_size=image_size, clearance_mm=args.clearance_mm, steps_per_update=args.steps_per_update,
         batch_size=args.batch_size, target_kl=args.target_kl, learning_rate=args.critic_lr,
         log_std_init=args.log_std_init, reward_scale=args.reward_scale, z_norm_steps=args.z_norm_steps,
+        completion_credit=args.completion_credit, hole_noise_mm=args.hole_noise_mm, box_range_mm=args.box_range_mm,
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
@@ -123,6 +124,23 @@ def cmd_compare(args) -> dict[str, Any]:
     return result
 
 
+def cmd_probe(args) -> dict[str, Any]:
+    from pipelines.stages import ProbeConfig
+    from vtrl.policy import resolve_encoder
+    from vtrl.probe import format_probe, probe_encoder
+
+    ProbeConfig(episodes=args.episodes, steps=args.steps, seed=args.seed, peg=args.peg)  # the checks, named
+    directory, _ = resolve_encoder(args.encoder)
+    if directory is None:
+        raise ValueError(f"--encoder {args.encoder!r}: the probe needs a representation checkpoint (a folder from "
+                         f"`vt train-repr`, a policy's encoder/ copy or NAME@VERSION of the model store)")
+    result = probe_encoder(directory, episodes=args.episodes, steps=args.steps, seed=args.seed, peg=args.peg,
+                           progress=not args.quiet)
+    print(format_probe(result))
+    result.update(command="probe", encoder=args.encoder)
+    return result
+
+
 def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None) -> None:
     """Add `train-policy` (and, given the bench subparsers, `bench policy`) to the `vt` parser."""
     from vtdata.cell.shapes import PEG_SHAPES
@@ -162,12 +180,23 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     p.add_argument("--critic-lr", type=number, default=1e-3, help="critic Adam learning rate (default: 1e-3)")
     p.add_argument("--log-std-init", type=number, default=-0.5,
                    help="initial log std of the Gaussian policy, actions in [-1, 1] (default: -0.5)")
+    p.add_argument("--no-completion-credit", dest="completion_credit", action="store_false",
+                   help="train on the cell's reward as it is: completing pays 10 once and ends the episode, which "
+                        "makes stopping short of the bottom the better policy (by default, completing also pays the "
+                        "discounted reward of staying at the bottom until the time limit)")
     p.add_argument("--reward-scale", type=number, default=0.1,
                    help="reward multiplier for learning only (reported figures unscaled; default: 0.1)")
     p.add_argument("--privileged-without", default="", metavar="PART[,PART...]",
                    help="with --encoder none: leave these parts of the privileged state out (a control; e.g. "
                         "peg_in_hole: everything but where the hole is); parts: "
                         + ", ".join(name for name, _, _ in PRIVILEGED_LAYOUT))
+    p.add_argument("--hole-noise-mm", type=number, default=0.0, metavar="MM",
+                   help="with --encoder none: the hole's position is known to within an error drawn per episode, "
+                        "MM standard deviation per horizontal axis (how much error touch can make up for; "
+                        "default: 0)")
+    p.add_argument("--box-range-mm", type=number, default=None, metavar="MM",
+                   help="box placements within +-MM of the centre of the cell's range, both axes (0: a fixed box; "
+                        "default: the cell's 120 x 240 mm)")
     p.add_argument("--z-norm-steps", type=non_negative_int, default=1000,
                    help="random-action env steps whose z standardize the policy's input per dimension (default: "
                         "1000; 0: raw z)")
@@ -190,9 +219,26 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     c.add_argument("run_dir", help="the --workdir of a `vt run` (e.g. runs/ablation-modalities)")
     c.add_argument("--out", required=True, help="folder for comparison.md, comparison.json and the plots")
     c.add_argument("--probe", action="store_true",
-                   help="also probe each frozen representation: how well a linear map from z recovers the peg "
-                        "tip's position relative to the hole (24 fresh episodes each, about 20 s)")
+                   help="also probe each frozen representation without a probe stage in the run (vt probe's "
+                        "defaults: 300 fresh placements, linear and MLP, about a minute each)")
     c.set_defaults(func=cmd_compare)
+
+    pr = subparsers.add_parser("probe", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
+                               help="how well a frozen representation says where the hole is (before any RL)",
+                               description="Fresh short episodes, each its own box placement (random and heuristic "
+                                           "policy in turn); z of every frame and the tip's position in the hole "
+                                           "frame (simulator truth, for this measurement only). Linear (ridge) and "
+                                           "MLP probes are fitted on 70 % of the episodes and scored on the others: "
+                                           "R2 and error in mm per axis, and the horizontal error a policy must "
+                                           "close by touch, next to predicting the mean.",
+                               epilog="example:\n  vt probe --encoder runs/repr --episodes 300 --json")
+    pr.add_argument("--encoder", required=True, metavar="MODEL",
+                    help="representation checkpoint directory (or a policy's encoder/ copy) or NAME@VERSION")
+    pr.add_argument("--episodes", type=positive_int, default=300, help="fresh placements (default: 300)")
+    pr.add_argument("--steps", type=positive_int, default=40, help="steps per episode at most (default: 40)")
+    pr.add_argument("--seed", type=non_negative_int, default=99, help="episode seed (default: 99)")
+    pr.add_argument("--peg", type=peg, default="square")
+    pr.set_defaults(func=cmd_probe)
 
     if bench_subparsers is None:
         return

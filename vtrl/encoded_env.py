@@ -35,6 +35,7 @@ The end-to-end baseline (the encoder trained together with the policy) is vtrl.e
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -208,12 +209,20 @@ class PrivilegedFeatures:
     """The privileged low-dimensional state (see the module docstring): ``features(obs, info) -> (25,)``.
 
     `without`: names of PRIVILEGED_LAYOUT parts left out (a control: e.g. ("peg_in_hole",) keeps
-    everything but where the hole is).
+    everything but where the hole is). `hole_noise_mm`: the hole's position is known only to within a
+    horizontal error drawn once per episode, N(0, hole_noise_mm^2) per axis, added to the peg_in_hole part
+    (as a perception error would be: constant over the episode); :meth:`new_episode` draws it from the
+    episode's generator. It measures how large an error in where the hole is the policy can make up for by
+    touch - the tolerance a representation's probe error must meet.
     """
 
     kind = "privileged"
 
-    def __init__(self, without=()):
+    def __init__(self, without=(), hole_noise_mm: float = 0.0):
+        self.hole_noise_mm = float(hole_noise_mm)
+        if not (math.isfinite(self.hole_noise_mm) and self.hole_noise_mm >= 0):
+            raise ValueError(f"hole_noise_mm must be >= 0, got {hole_noise_mm!r}")
+        self.hole_error = np.zeros(3)
         names = [n for n, _, _ in PRIVILEGED_LAYOUT]
         without = tuple(without)
         unknown = [w for w in without if w not in names]
@@ -233,13 +242,19 @@ class PrivilegedFeatures:
             raise EncoderMismatchError(f"the privileged state needs the cell's proprio and ft observations; {where} "
                                        f"has {list(getattr(space, 'spaces', {})) or type(space).__name__}")
 
+    def new_episode(self, rng: np.random.Generator) -> None:
+        """Draw this episode's error in the hole's position (nothing drawn without hole noise)."""
+        self.hole_error = np.zeros(3)
+        if self.hole_noise_mm > 0:
+            self.hole_error[:2] = rng.normal(0.0, self.hole_noise_mm / 1000.0, 2)
+
     def __call__(self, obs: dict, info: dict) -> np.ndarray:
         if info is None or "peg_pos_in_hole" not in info:
             raise ValueError("the privileged state needs the cell's info (peg_pos_in_hole, goal_pos)")
         p = np.asarray(obs["proprio"], np.float64)
         tip = p[:3]
         parts = {
-            "peg_in_hole": np.asarray(info["peg_pos_in_hole"], np.float64),
+            "peg_in_hole": np.asarray(info["peg_pos_in_hole"], np.float64) + self.hole_error,
             "goal_minus_tip": np.asarray(info["goal_pos"], np.float64) - tip,
             "tip_velocity": p[3:6],
             "tip_quaternion": p[6:10],
@@ -254,6 +269,8 @@ class PrivilegedFeatures:
                "layout": [{"name": n, "size": k, "scale": s} for n, k, s in self.layout]}
         if self.without:
             out["without"] = list(self.without)
+        if self.hole_noise_mm:
+            out["hole_noise_mm"] = self.hole_noise_mm
         return out
 
 
@@ -288,8 +305,11 @@ class PrivilegedState(gym.Wrapper):
         self.features.check(env.observation_space)
         self.observation_space = self.features.space
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self.features.hole_noise_mm:
+            # the episode's own generator (from its reset seed), so training episodes are reproducible
+            self.features.new_episode(np.random.default_rng([int(seed or 0), 7]))
         return self.features(obs, info), info
 
     def step(self, action):

@@ -146,8 +146,11 @@ class PolicyConfig:
     cg_max_steps: int = 15
     log_std_init: float = -0.5
     reward_scale: float = 0.1
+    completion_credit: bool = True  # pay, on completing, the discounted reward of staying at the bottom
     z_norm_steps: int = 1000
     privileged_without: tuple[str, ...] = ()  # --encoder none: parts of the privileged state left out
+    hole_noise_mm: float = 0.0  # --encoder none: per-episode error in the hole's position (std per axis, mm)
+    box_range_mm: float | None = None  # box placements within +-this of the cell's range centre (None: the cell's)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -171,9 +174,13 @@ class PolicyConfig:
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
         object.__setattr__(self, "tactile_size", tuple(int(n) for n in self.tactile_size))
         object.__setattr__(self, "privileged_without", tuple(self.privileged_without))
-        PrivilegedFeatures(self.privileged_without)  # names checked here
+        PrivilegedFeatures(self.privileged_without, self.hole_noise_mm)  # names and the noise checked here
+        if self.box_range_mm is not None:
+            _number("box_range_mm", self.box_range_mm, 0.0, 60.0)
         if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
+        if not isinstance(self.completion_credit, bool):
+            raise ValueError(f"completion_credit must be true or false, got {self.completion_credit!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
             raise ValueError(f"net_arch must be a non-empty list of layer widths >= 1, got {self.net_arch!r}")
         _number("gamma", self.gamma, 0.0, 1.0)
@@ -201,9 +208,19 @@ class PolicyConfig:
         """The cell options that give the policy's sensors (tactile pads), for evaluation cells too."""
         return {"tactile": True, "tactile_size": tuple(self.tactile_size)} if self.tactile else {}
 
+    def placement_options(self) -> dict[str, Any]:
+        """The cell's box ranges for box_range_mm (none: the cell's default ranges)."""
+        if self.box_range_mm is None:
+            return {}
+        from vtdata.cell.env import CellConfig
+
+        d, r = CellConfig(), self.box_range_mm / 1000.0
+        cx, cy = (sum(d.box_x_range) / 2, sum(d.box_y_range) / 2)
+        return {"box_x_range": (cx - r, cx + r), "box_y_range": (cy - r, cy + r)}
+
     def cell_options(self) -> dict[str, Any]:
         return {"peg": self.peg, "image_size": self.image_size, "max_steps": self.max_steps,
-                "clearance_mm": self.clearance_mm, **self.sensor_options()}
+                "clearance_mm": self.clearance_mm, **self.sensor_options(), **self.placement_options()}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -217,6 +234,10 @@ class PolicyConfig:
             d["privileged_without"] = list(self.privileged_without)
         else:
             d.pop("privileged_without")
+        if not d["hole_noise_mm"]:  # vt's later options are absent when off (the old fingerprints stay)
+            d.pop("hole_noise_mm")
+        if d["box_range_mm"] is None:
+            d.pop("box_range_mm")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
             d.pop("vec_env")
         return d
@@ -224,6 +245,7 @@ class PolicyConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "PolicyConfig":
         known = {f.name for f in dataclasses.fields(cls)}
+        d = {"completion_credit": False, **d}  # policies trained before the option had none
         return cls(**{k: (tuple(v) if k in ("net_arch", "tactile_size", "privileged_without") else v)
                       for k, v in d.items() if k in known})
 
@@ -421,6 +443,36 @@ class SeededEpisodes(gym.Wrapper):
         return self.env.reset(seed=env_seed, options=options)
 
 
+class CompletionCredit(gym.Wrapper):
+    """On the step that completes the insertion (and ends the episode), add the discounted reward the
+    policy would have earned by staying at the bottom until the time limit:
+    ``r_completion * sum_{k=1..R} gamma^k`` with R = max_steps - step.
+
+    Without it the episode's end is a trap: completing pays r_completion once and stops the reward, while
+    staying in the hole short of the bottom pays 4-6 on every remaining step, so the optimal policy under
+    the cell's reward with termination never completes (the privileged policy stopped 22-25 mm deep in
+    the 40 mm hole). With it the discounted training objective ranks outcomes as the reported reward %
+    does (vtdata.cell.reward.reward_percent credits the same steps, undiscounted). Learning only: the
+    cell's own reward and returns are unchanged."""
+
+    def __init__(self, env: gym.Env, gamma: float):
+        super().__init__(env)
+        self.gamma = float(gamma)
+
+    def credit(self, steps_left: int) -> float:
+        r = self.env.unwrapped.config.reward.r_completion
+        g = self.gamma
+        if steps_left <= 0:
+            return 0.0
+        return r * (g * steps_left if g == 1.0 else g * (1.0 - g ** steps_left) / (1.0 - g))
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if terminated and info.get("completed"):
+            reward = float(reward) + self.credit(self.env.unwrapped.config.max_steps - int(info["step"]))
+        return obs, reward, terminated, truncated, info
+
+
 class ScaleReward(gym.RewardWrapper):
     def __init__(self, env: gym.Env, scale: float):
         super().__init__(env)
@@ -440,11 +492,12 @@ RAW_CELL = "raw"  # make_training_env's features for a cell whose observation th
 
 
 def make_training_env(options: dict[str, Any], features, seed: int, rank: int, envs: int, start: int = 0,
-                      reward_scale: float = 1.0, threads: int | None = None) -> gym.Env:
+                      reward_scale: float = 1.0, threads: int | None = None,
+                      completion_gamma: float | None = None) -> gym.Env:
     """One training env: cell -> seeded resets -> features (z or privileged state) -> actions in [-1, 1]
-    -> scaled reward. `features`: an EncoderFeatures / PrivilegedFeatures, an encoder directory / None
-    (built here: for subprocess workers), or RAW_CELL (the cell's own dict observation: an
-    EncodedDummyVecEnv encodes it)."""
+    -> completion credit (`completion_gamma`, see CompletionCredit; None: none) -> scaled reward.
+    `features`: an EncoderFeatures / PrivilegedFeatures, an encoder directory / None (built here: for
+    subprocess workers), or RAW_CELL (the cell's own dict observation: an EncodedDummyVecEnv encodes it)."""
     if threads is not None:
         import torch
 
@@ -455,6 +508,8 @@ def make_training_env(options: dict[str, Any], features, seed: int, rank: int, e
         env = wrap_features(env, make_features(features))
     shape = env.action_space.shape
     env = gym.wrappers.RescaleAction(env, np.full(shape, -1.0, np.float32), np.full(shape, 1.0, np.float32))
+    if completion_gamma is not None:
+        env = CompletionCredit(env, completion_gamma)
     if reward_scale != 1.0:
         env = ScaleReward(env, reward_scale)
     return env
@@ -475,10 +530,12 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
 
     from .end_to_end import RawFeatures
 
+    credit = config.gamma if config.completion_credit else None
     if config.envs == 1 or config.vec_env == "dummy":
         encoded = isinstance(features, EncoderFeatures)
         fns = [functools.partial(make_training_env, options, RAW_CELL if encoded else features, config.seed, j,
-                                 config.envs, starts[j], config.reward_scale) for j in range(config.envs)]
+                                 config.envs, starts[j], config.reward_scale, None, credit)
+               for j in range(config.envs)]
         if encoded:
             from .vec_encoded import EncodedDummyVecEnv
 
@@ -487,7 +544,7 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
         (str(encoder_dir) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
-                             config.reward_scale, 1) for j in range(config.envs)]
+                             config.reward_scale, 1, credit) for j in range(config.envs)]
     return SubprocVecEnv(fns, start_method="spawn")
 
 
@@ -506,6 +563,8 @@ class PolicyRunner:
 
     def reset(self, rng: np.random.Generator, info: dict) -> None:
         self._rng = rng
+        if getattr(self.features, "hole_noise_mm", 0):
+            self.features.new_episode(rng)
 
     def action(self, x: np.ndarray) -> np.ndarray:
         """The policy's action in [-1, 1]^3 for the feature vector x."""
@@ -587,7 +646,7 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
 
         features = RawFeatures(config.image_size)
     else:
-        features = PrivilegedFeatures(config.privileged_without)
+        features = PrivilegedFeatures(config.privileged_without, config.hole_noise_mm)
     return LoadedPolicy(directory, meta, config, policy, features)
 
 
@@ -711,13 +770,15 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
     torch.set_num_threads(config.threads)
     if config.privileged_without and (enc_dir is not None or is_end_to_end(encoder)):
         raise ValueError("privileged_without applies to --encoder none (the privileged state) only")
+    if config.hole_noise_mm and (enc_dir is not None or is_end_to_end(encoder)):
+        raise ValueError("hole_noise_mm applies to --encoder none (the privileged state) only")
     if is_end_to_end(encoder):
         from .end_to_end import RawFeatures
 
         features = RawFeatures(config.image_size)
         identity = features.describe()
     elif enc_dir is None:
-        features = PrivilegedFeatures(config.privileged_without)
+        features = PrivilegedFeatures(config.privileged_without, config.hole_noise_mm)
         identity = features.describe()
     else:
         identity = encoder_identity(enc_dir, enc_ref)
@@ -740,6 +801,8 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
                          f"px (the policy would see images the encoder was not trained on): use --image-size "
                          f"{features.config.image_size} or leave it out")
     options = config.cell_options()
+    if isinstance(features, PrivilegedFeatures):
+        options["camera"] = False  # the privileged state uses no image: rendering is most of a step's cost
     eval_env = make_cell(options)
     try:
         features.check(eval_env.observation_space, "the cell")
