@@ -61,6 +61,7 @@ class CollectConfig:
     first_episode: int = 0  # episode indices first_episode .. first_episode + episodes - 1 (for shards)
     heuristic_share: float = 0.5  # mixed: probability that an episode is driven by the heuristic
     max_steps: int = 250  # 20 Hz steps per episode at most (12.5 s)
+    settle_steps: int = 0  # > 0: a completed episode goes on this many steps (the peg pressed on the floor)
     clearance_mm: float = 2.0
     image_size: int = 128
     tactile: bool = False  # tactile pads at the grasp: observation.tactile (see vtdata.cell.env)
@@ -88,6 +89,9 @@ class CollectConfig:
             raise ValueError(f"heuristic_share must be in [0, 1], got {self.heuristic_share!r}")
         if not (isinstance(self.max_steps, int) and 2 <= self.max_steps <= 5000):
             raise ValueError(f"max_steps must be a whole number in [2, 5000], got {self.max_steps!r}")
+        if not (isinstance(self.settle_steps, int) and not isinstance(self.settle_steps, bool)
+                and 0 <= self.settle_steps <= 100):
+            raise ValueError(f"settle_steps must be a whole number in [0, 100], got {self.settle_steps!r}")
         object.__setattr__(self, "tactile_size", tuple(self.tactile_size))
         if self.tactile:  # the cell checks the values and names the field
             from vtdata.cell.env import CellConfig
@@ -117,6 +121,8 @@ class CollectConfig:
     def cell_options(self, peg: str) -> dict:
         options = {"peg": peg, "clearance_mm": self.clearance_mm, "image_size": self.image_size,
                    "max_steps": self.max_steps}
+        if self.settle_steps:  # the collection, not the cell, ends a completed episode
+            options["terminate_on_completion"] = False
         if self.tactile:
             options.update(tactile=True, tactile_size=tuple(self.tactile_size), tactile_noise=self.tactile_noise)
         return options
@@ -129,6 +135,8 @@ class CollectConfig:
         else:  # collections without pads keep the dict (and so the pipeline fingerprint) they always had
             for key in ("tactile", "tactile_size", "tactile_noise"):
                 d.pop(key)
+        if not self.settle_steps:  # the same for collections that stop at completion
+            d.pop("settle_steps")
         return d
 
     @classmethod
@@ -150,7 +158,7 @@ def _env_for(config: CollectConfig, peg: str):
     from vtdata.cell.env import PegInsertionEnv
 
     key = (peg, config.clearance_mm, config.image_size, config.max_steps, config.tactile_taxels,
-           config.tactile_noise)
+           config.tactile_noise, config.settle_steps > 0)
     if key not in _envs:
         _envs[key] = PegInsertionEnv(**config.cell_options(peg))
     return _envs[key]
@@ -170,9 +178,15 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
     bodies, poses = renderer.render_segmentation(env.data), env.body_poses()
     columns: dict[str, list] = {key: [] for key in schema.features(config.image_size, config.tactile_taxels)}
     bound = env.config.max_displacement
+    completed_at = None
     while True:
         action = np.clip(np.asarray(policy.act(obs, info), dtype=np.float64), -bound, bound)
         next_obs, reward, terminated, truncated, next_info = env.step(action)
+        if config.settle_steps:  # the cell goes on after completion; the episode ends settle_steps later
+            if completed_at is None and next_info["completed"]:
+                completed_at = next_info["step"]
+            if completed_at is not None and next_info["step"] >= completed_at + config.settle_steps:
+                terminated = True
         next_bodies, next_poses = renderer.render_segmentation(env.data), env.body_poses()
         flow, valid = flow_from_kinematics(obs["depth"][..., 0], bodies, poses, next_poses, intrinsics,
                                            cam_to_world, depth1=next_obs["depth"][..., 0])

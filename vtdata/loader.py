@@ -57,7 +57,7 @@ VIDEO_BACKENDS = ("auto", "torchcodec", "pyav")
 _SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
 _DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
-               "touch_offset", "has_touch", "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
+               "touch_offset", "has_touch", "hole_offset", "has_hole", "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
 
 
 def touch_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -78,6 +78,38 @@ def touch_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray)
         if touch >= 0:
             offset[t] = ee_next[touch] - ee[t]
             valid[t] = 1.0
+    return offset, valid
+
+
+HOLE_REACHED_TOLERANCE = 0.002  # m: the tip within this of the hole's floor counts as at the bottom (the cell's)
+
+
+def hole_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray, bottom_z: float,
+                 tolerance: float = HOLE_REACHED_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
+    """The hindsight hole target of every frame of one episode: where the robot's own insertion ended,
+    relative to the tip now.
+
+    The robot tells a completed insertion by itself: in a step t* whose next control cycle is in contact
+    (contact_next[t*] = 1, the F/T heuristic's label) the tip is at the hole's floor, |ee_next[t*][2] -
+    bottom_z| <= tolerance (the floor's height is the cell's fixture geometry, the same for every placement
+    of the box, like the hole's depth; no other surface the tip can press on is at that height: the box top
+    is 40 mm higher, the table beside the box 10 mm lower). The first such t* gives the hole's bottom, P =
+    ee_next[t*] (m, world), and every frame t of the episode gets P - ee[t] (valid 1), before and after
+    t*. Episodes that never get there have no target (0, valid 0). Only the robot's own records go in -
+    tip positions, its F/T contact label, the fixture's height: no simulator ground truth. The tip is at
+    most the clearance from the hole's axis at the bottom (1 mm at 2 mm clearance), so P is the hole's
+    position to that precision; a model that predicts P - ee from the current frame must find the hole in
+    the images."""
+    n = len(contact_next)
+    offset = np.zeros((n, 3), np.float32)
+    valid = np.zeros(n, np.float32)
+    ee_next = np.asarray(ee_next, np.float64).reshape(n, 3)
+    reached = (np.asarray(contact_next).reshape(n) > 0.5) & (np.abs(ee_next[:, 2] - bottom_z) <= tolerance)
+    hits = np.flatnonzero(reached)
+    if hits.size:
+        bottom = ee_next[hits[0]]
+        offset[:] = (bottom - np.asarray(ee, np.float64).reshape(n, 3)).astype(np.float32)
+        valid[:] = 1.0
     return offset, valid
 
 
@@ -110,12 +142,14 @@ class _Episode:
     """One episode decoded into memory."""
 
     __slots__ = ("ref", "index", "state", "ft", "action", "flow", "flow_mask", "contact", "partner",
-                 "ee_next", "touch_offset", "has_touch", "rgb", "depth", "tactile", "nbytes")
+                 "ee_next", "touch_offset", "has_touch", "hole_offset", "has_hole", "rgb", "depth", "tactile",
+                 "nbytes")
 
     def nbytes_total(self) -> int:
         return sum(getattr(self, k).nbytes for k in ("index", "state", "ft", "action", "flow", "flow_mask",
                                                       "contact", "partner", "ee_next", "touch_offset",
-                                                      "has_touch", "rgb", "depth", "tactile")
+                                                      "has_touch", "hole_offset", "has_hole", "rgb", "depth",
+                                                      "tactile")
                    if getattr(self, k, None) is not None)
 
 
@@ -241,6 +275,9 @@ class TrainingSamples(Dataset):
     end-effector position in the same episode (the last frame: its own);
     touch_offset (3,) m and has_touch () 1/0, the hindsight touch target
     (:func:`touch_targets`: where the tip first touches from here on);
+    hole_offset (3,) m and has_hole () 1/0, the hindsight hole target
+    (:func:`hole_targets`: where the robot's own insertion of this episode
+    ended, relative to the tip; `hole_bottom_z`: the height of the hole's floor);
     ft_partner (32, 6) and proprio_partner (13,) of frame label.misaligned_partner
     (this frame's own where there is none); has_partner () 1/0 (all float32);
     episode_index, index () int64. A dataset with observation.tactile adds
@@ -250,8 +287,12 @@ class TrainingSamples(Dataset):
     """
 
     def __init__(self, root: str | Path, episodes: Sequence[int] | None = None, *, image_size: int | None = None,
-                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto", decode_threads: bool = True):
+                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto", decode_threads: bool = True,
+                 hole_bottom_z: float | None = None):
+        from vtdata.cell.scene import HOLE_BOTTOM_Z
+
         self.root = Path(root)
+        self.hole_bottom_z = float(HOLE_BOTTOM_Z if hole_bottom_z is None else hole_bottom_z)
         info = read_info(self.root)
         features = info.get("features") or {}
         missing = [k for k in (schema.RGB, schema.DEPTH, schema.FLOW, schema.FLOW_MASK, schema.STATE,
@@ -386,6 +427,8 @@ class TrainingSamples(Dataset):
             "ee_next": _t(ep.ee_next[t]),
             "touch_offset": _t(ep.touch_offset[t]),
             "has_touch": torch.tensor(float(ep.has_touch[t]), dtype=torch.float32),
+            "hole_offset": _t(ep.hole_offset[t]),
+            "has_hole": torch.tensor(float(ep.has_hole[t]), dtype=torch.float32),
             "ft_partner": _t(ft_p),
             "proprio_partner": _t(state_p),
             "has_partner": torch.tensor(float(partner >= 0), dtype=torch.float32),
@@ -469,6 +512,7 @@ class TrainingSamples(Dataset):
         ee = ep.state[:, :3]
         ep.ee_next = np.concatenate([ee[1:], ee[-1:]]) if n else ee.copy()
         ep.touch_offset, ep.has_touch = touch_targets(ee, ep.ee_next, ep.contact)
+        ep.hole_offset, ep.has_hole = hole_targets(ee, ep.ee_next, ep.contact, self.hole_bottom_z)
         ep.rgb, ep.depth = rgb, depth
         for path, frames, channels in ((rgb_path, ep.rgb, 3), (depth_path, ep.depth, 1)):
             if tuple(frames.shape) != (n, channels, h, w):

@@ -1,4 +1,4 @@
-"""Scripted policies that drive the cell to make data: `random` and `heuristic`.
+"""Scripted policies that drive the cell to make data: `random`, `heuristic` and `explore`.
 
 A policy is reset once per episode with the episode's random generator and the
 env's first `info`, then maps (observation, info) to an action: a tip
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-POLICY_NAMES = ("random", "heuristic")
+POLICY_NAMES = ("random", "heuristic", "explore")
 
 
 @dataclass(frozen=True)
@@ -164,10 +164,48 @@ class HeuristicPolicy:
         return a
 
 
+@dataclass(frozen=True)
+class ExploreConfig:
+    """How long `explore` moves at random before the heuristic takes over (20 Hz steps)."""
+
+    random_steps: tuple[int, int] = (0, 80)  # drawn uniformly per episode, both ends included
+
+
+class ExplorePolicy:
+    """Random motion for a random number of steps, then the heuristic inserts from wherever that left the
+    peg. Its episodes visit the states a learning policy wanders through (away from the straight approach)
+    and still end in the hole, so the robot's own completed insertions label every frame with where the
+    hole is (vtdata.loader.hole_targets) - the random policy alone rarely completes, the heuristic alone
+    only sees its own straight approach."""
+
+    def __init__(self, max_displacement: float, config: ExploreConfig = ExploreConfig()):
+        self.max_displacement = max_displacement
+        self.config = config
+        self.random = RandomPolicy(max_displacement)
+        self.heuristic = HeuristicPolicy(max_displacement)
+        self.switch_at = 0
+        self._t = 0
+
+    def reset(self, rng: np.random.Generator, info: dict) -> None:
+        lo, hi = self.config.random_steps
+        self.switch_at = int(rng.integers(lo, hi + 1))
+        self._t = 0
+        self.random.reset(rng, info)
+        self.heuristic.reset(rng, info)
+
+    def act(self, obs: dict, info: dict) -> np.ndarray:
+        self._t += 1
+        if self._t <= self.switch_at:
+            return self.random.act(obs, info)
+        return self.heuristic.act(obs, info)
+
+
 def make_policy(name: str, max_displacement: float):
     """A scripted policy by name."""
     if name == "random":
         return RandomPolicy(max_displacement)
     if name == "heuristic":
         return HeuristicPolicy(max_displacement)
+    if name == "explore":
+        return ExplorePolicy(max_displacement)
     raise ValueError(f"unknown scripted policy {name!r}; choose one of: {', '.join(POLICY_NAMES)}")

@@ -43,7 +43,7 @@ TRUTH_PEG_QUAT = "truth.peg_quat_in_hole"
 TRUTH_OUTCOME = "truth.outcome"
 POLICY = "info.policy"
 
-POLICY_IDS = {"random": 0, "heuristic": 1}
+POLICY_IDS = {"random": 0, "heuristic": 1, "explore": 2}
 STATE_NAMES = ["tip_x", "tip_y", "tip_z", "tip_vx", "tip_vy", "tip_vz",
                "tip_qw", "tip_qx", "tip_qy", "tip_qz", "tip_wx", "tip_wy", "tip_wz"]
 FT_NAMES = ["fx", "fy", "fz", "tx", "ty", "tz"]

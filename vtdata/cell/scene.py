@@ -43,6 +43,9 @@ DEFAULT_PEG_SIZE = {
 FT_HOUSING_LENGTH = 0.035  # m, flange to the sensor's measuring plane
 ADAPTER_LENGTH = 0.010  # m, sensor plane to the peg's root
 BOX_BASE_THICKNESS = 0.010  # m, the floor of the hole
+# The box stands on the table (z = 0): whatever its placement, the hole's floor is this high (m, world). This
+# is the cell's fixture geometry, known to the robot like the hole's depth (vtdata.loader.hole_targets).
+HOLE_BOTTOM_Z = BOX_BASE_THICKNESS
 BOX_WALL_THICKNESS = 0.035  # m, radial thickness of the wall strips
 
 
