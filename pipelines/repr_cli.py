@@ -73,7 +73,8 @@ def cmd_train_repr(args) -> dict[str, Any]:
         args.quiet, args.json = True, False
     image_size = args.image_size or dataset_image_size(args.dataset)
     model = ModelConfig(modalities=_modalities(args.modalities), fusion=args.fusion, z_dim=args.z_dim,
-                        image_size=image_size)
+                        image_size=image_size, hole_weight=args.hole_weight, touch_weight=args.touch_weight,
+                        image_keypoints=args.image_keypoints, coord_channels=args.coord_channels)
     config = TrainConfig(model=model, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          val_fraction=args.val_fraction, block_episodes=args.block_episodes,
                          num_workers=args.num_workers)
@@ -112,6 +113,11 @@ def cmd_eval_repr(args) -> dict[str, Any]:
         print(f"alignment       accuracy {result['align_accuracy']:.3f}  (aligned "
               f"{result['align_accuracy_aligned']:.3f}, misaligned {result['align_accuracy_misaligned']:.3f})")
     print(f"end effector    {result['ee_error_mm']:.2f} mm   no-motion {result['ee_no_motion_error_mm']:.2f} mm")
+    for name in ("touch", "hole"):
+        if f"{name}_xy_error_mm" in result:
+            print(f"{name + ' offset':<15} {result[f'{name}_error_mm']:.1f} mm (horizontal "
+                  f"{result[f'{name}_xy_error_mm']:.1f})   best constant {result[f'{name}_mean_baseline_mm']:.1f} mm "
+                  f"(horizontal {result[f'{name}_xy_mean_baseline_mm']:.1f}), {result[f'{name}_frames']} frames")
     if not args.no_write:
         result["written"] = str(write_eval(args.model, result))
     result["command"] = "eval-repr"
@@ -137,6 +143,16 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                    help="model input pixels; images are resized when the dataset's differ (default: the dataset's)")
     p.add_argument("--lr", type=positive_float, default=1e-4, help="Adam learning rate (default: 1e-4)")
     p.add_argument("--z-dim", type=positive_int, default=128, help="representation size (default: 128)")
+    p.add_argument("--hole-weight", type=float, default=0.0,
+                   help="vt's hindsight hole target (0: off, the paper's objectives): a head on z predicts where the "
+                        "robot's own insertion of the episode ended, relative to the tip (episodes that reach the "
+                        "hole's floor; collect with --policy explore for many); e.g. 1.0")
+    p.add_argument("--touch-weight", type=float, default=0.0,
+                   help="vt's hindsight touch target (0: off): where the tip will first be in contact, from now")
+    p.add_argument("--image-keypoints", type=int, default=0, metavar="K",
+                   help="K spatial-softmax feature points in the RGB and depth encoders (0: the paper's encoder)")
+    p.add_argument("--coord-channels", action="store_true",
+                   help="two coordinate input channels for the RGB and depth encoders (CoordConv)")
     p.add_argument("--val-fraction", type=float, default=0.2, help="episodes held out (default: 0.2)")
     p.add_argument("--block-episodes", type=positive_int, default=16,
                    help="episodes shuffled together into batches (default: 16)")

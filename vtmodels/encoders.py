@@ -4,7 +4,7 @@ Every modality encoder maps its input to ``2 * z_dim`` values through its own fi
 (no activation after it): the first half is the Gaussian mean, the second half the variance
 parameter of that modality's expert (``softplus(.) + 1e-8`` is applied in :mod:`vtmodels.fusion`).
 
-Differences from the authors' released code (deliberate, see /work/shared/reference/paper.md):
+Differences from the authors' released code (deliberate, see the paper summary in the project's docs):
 
 * Output layers are linear. The released encoders end in LeakyReLU, which squashes negative
   means / variance parameters by 10x.
@@ -52,11 +52,53 @@ def init_weights(module: nn.Module) -> None:
                 nn.init.zeros_(m.bias)
 
 
+class SpatialSoftmax(nn.Module):
+    """Feature points (Levine et al. 2016; Finn et al. 2016): a 1 x 1 convolution makes K maps, each a
+    softmax over its pixels (a learned temperature), and the expected column and row of each distribution,
+    in [-1, 1] (pixel centres), are the output: (B, 2K), the x of every point then every y. Where something
+    is in the image becomes a number, not a pattern of activations that a pooled linear layer must decode."""
+
+    def __init__(self, in_channels: int, keypoints: int):
+        super().__init__()
+        self.keypoints = keypoints
+        self.conv = nn.Conv2d(in_channels, keypoints, 1)
+        self.log_temperature = nn.Parameter(torch.zeros(()))
+
+    @staticmethod
+    def grid(size: int, like: torch.Tensor) -> torch.Tensor:
+        """The centres of `size` pixels along an axis, in [-1, 1]: -1 + (2i + 1) / size."""
+        return (torch.arange(size, dtype=like.dtype, device=like.device) * 2 + 1) / size - 1
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        maps = self.conv(x)
+        b, k, h, w = maps.shape
+        attention = torch.softmax(maps.reshape(b, k, h * w) * torch.exp(-self.log_temperature), dim=-1)
+        attention = attention.reshape(b, k, h, w)
+        xs = (attention.sum(dim=2) * self.grid(w, maps)).sum(dim=-1)  # (B, K): expected column
+        ys = (attention.sum(dim=3) * self.grid(h, maps)).sum(dim=-1)  # (B, K): expected row
+        return torch.cat([xs, ys], dim=1)
+
+
+def coordinate_channels(x: torch.Tensor) -> torch.Tensor:
+    """x (B, C, H, W) with two more channels: each pixel's column and row centre in [-1, 1] (CoordConv)."""
+    b, _, h, w = x.shape
+    cols = SpatialSoftmax.grid(w, x).view(1, 1, 1, w).expand(b, 1, h, w)
+    rows = SpatialSoftmax.grid(h, x).view(1, 1, h, 1).expand(b, 1, h, w)
+    return torch.cat([x, cols, rows], dim=1)
+
+
+KEYPOINT_LAYER = 2  # feature points on conv3's map: 1/8 of the input (8 x 8 at 64 px, 16 x 16 at 128 px)
+
+
 class ConvEncoder(nn.Module):
     """Six stride-2 'same'-padded convolutions with LeakyReLU(0.1), adaptive pooling, linear output.
 
     ``forward(x) -> (params, skips)``: ``params`` is (B, 2 * z_dim); ``skips`` are the conv2..conv6
     feature maps (finest first), used by the optical-flow decoder.
+
+    vt's options (off by default: the paper's encoder): ``keypoints`` K > 0 adds a SpatialSoftmax on conv3's
+    feature map whose 2K coordinates join the pooled features in the output layer; ``coords`` adds two
+    coordinate channels to the input (CoordConv).
     """
 
     def __init__(
@@ -66,6 +108,8 @@ class ConvEncoder(nn.Module):
         channels: tuple[int, ...],
         kernels: tuple[int, ...],
         pooled_size: tuple[int, int] = (2, 2),
+        keypoints: int = 0,
+        coords: bool = False,
     ):
         super().__init__()
         if len(channels) != len(kernels):
@@ -73,13 +117,15 @@ class ConvEncoder(nn.Module):
         self.z_dim = z_dim
         self.channels = tuple(channels)
         self.pooled_size = tuple(pooled_size)
+        self.coords = bool(coords)
         layers = []
-        cin = in_channels
+        cin = in_channels + (2 if coords else 0)
         for cout, k in zip(channels, kernels):
             layers.append(nn.Sequential(nn.Conv2d(cin, cout, k, stride=2, padding=(k - 1) // 2), _leaky()))
             cin = cout
         self.convs = nn.ModuleList(layers)
-        self.out = nn.Linear(cin * pooled_size[0] * pooled_size[1], 2 * z_dim)
+        self.keypoints = SpatialSoftmax(channels[KEYPOINT_LAYER], keypoints) if keypoints else None
+        self.out = nn.Linear(cin * pooled_size[0] * pooled_size[1] + 2 * keypoints, 2 * z_dim)
         init_weights(self)
 
     @property
@@ -88,23 +134,27 @@ class ConvEncoder(nn.Module):
         return self.channels[1:]
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
+        if self.coords:
+            x = coordinate_channels(x)
         feats = []
         for conv in self.convs:
             x = conv(x)
             feats.append(x)
-        pooled = F.adaptive_avg_pool2d(x, self.pooled_size)
-        return self.out(pooled.flatten(1)), tuple(feats[1:])
+        pooled = F.adaptive_avg_pool2d(x, self.pooled_size).flatten(1)
+        if self.keypoints is not None:
+            pooled = torch.cat([pooled, self.keypoints(feats[KEYPOINT_LAYER])], dim=1)
+        return self.out(pooled), tuple(feats[1:])
 
 
 class ImageEncoder(ConvEncoder):
     """RGB encoder (FlowNet-style): 3-16-32-64-64-128-128, kernels 7,5,5,3,3,3; Linear 512 -> 2 z_dim.
 
     Input (B, 3, H, W) in [0, 1]; it is mapped to [-1, 1] inside (a fixed affine, not dataset stats).
-    456,160 parameters at z_dim = 128, as in the paper's table.
+    456,160 parameters at z_dim = 128, as in the paper's table (without vt's keypoints / coords options).
     """
 
-    def __init__(self, z_dim: int = 128):
-        super().__init__(z_dim, 3, IMAGE_CHANNELS, IMAGE_KERNELS)
+    def __init__(self, z_dim: int = 128, keypoints: int = 0, coords: bool = False):
+        super().__init__(z_dim, 3, IMAGE_CHANNELS, IMAGE_KERNELS, keypoints=keypoints, coords=coords)
 
     def forward(self, image: torch.Tensor) -> tuple[torch.Tensor, tuple[torch.Tensor, ...]]:
         return super().forward(image * 2.0 - 1.0)
@@ -116,8 +166,8 @@ class DepthEncoder(ConvEncoder):
     Input (B, 1, H, W) in metres, used as given. 474,112 parameters at z_dim = 128 (paper's table).
     """
 
-    def __init__(self, z_dim: int = 128):
-        super().__init__(z_dim, 1, DEPTH_CHANNELS, DEPTH_KERNELS)
+    def __init__(self, z_dim: int = 128, keypoints: int = 0, coords: bool = False):
+        super().__init__(z_dim, 1, DEPTH_CHANNELS, DEPTH_KERNELS, keypoints=keypoints, coords=coords)
 
 
 class CausalConv1d(nn.Conv1d):

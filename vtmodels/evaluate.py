@@ -18,6 +18,7 @@ Metrics, each next to the baseline that needs no model:
 * hindsight touch (models with the touch head): mean error of the predicted touch offset in mm, over the
   frames that have one, in 3-D and in the horizontal plane (x, y: where the box is), next to the best
   constant (these frames' mean offset).
+* hindsight hole (models with the hole head): the same figures for the hole offset (``hole_*``).
 """
 
 from __future__ import annotations
@@ -75,6 +76,7 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
     aligned_ok = misaligned_ok = misaligned_rows = 0
     ee_err, ee_still = [], []
     touch_pred, touch_true = [], []
+    hole_pred, hole_true = [], []
     bar = tqdm(total=n, desc="eval-repr", unit="frame", file=sys.stderr, disable=not progress, leave=False)
     with torch.no_grad():
         for lo in range(0, n, batch_size):
@@ -101,6 +103,10 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
                 has = raw["has_touch"] > 0.5
                 touch_pred.append((out["touch_offset"][has] * TOUCH_SCALE_M).numpy())
                 touch_true.append(raw["touch_offset"][has].numpy())
+            if config.has_hole:
+                has = raw["has_hole"] > 0.5
+                hole_pred.append((out["hole_offset"][has] * TOUCH_SCALE_M).numpy())
+                hole_true.append(raw["hole_offset"][has].numpy())
             bar.update(raw["contact_next"].shape[0])
     bar.close()
 
@@ -131,17 +137,21 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
         zero = zero_sum / max(pixels, 1.0)
         result.update(flow_epe_px=epe, flow_zero_epe_px=zero, flow_epe_ratio=epe / zero if zero > 0 else None,
                       flow_valid_pixels=int(pixels))
-    if config.has_touch:
-        p = np.concatenate(touch_pred) if touch_pred else np.zeros((0, 3))
-        t = np.concatenate(touch_true) if touch_true else np.zeros((0, 3))
-        result["touch_frames"] = int(len(t))
+    for name, on, preds, trues in (("touch", config.has_touch, touch_pred, touch_true),
+                                   ("hole", config.has_hole, hole_pred, hole_true)):
+        if not on:
+            continue
+        p = np.concatenate(preds) if preds else np.zeros((0, 3))
+        t = np.concatenate(trues) if trues else np.zeros((0, 3))
+        result[f"{name}_frames"] = int(len(t))
         if len(t):
             def mm(d: np.ndarray) -> float:
                 return float(np.linalg.norm(d, axis=1).mean() * 1e3)
 
             const = t.mean(axis=0)
-            result.update(touch_error_mm=mm(p - t), touch_mean_baseline_mm=mm(const - t),
-                          touch_xy_error_mm=mm((p - t)[:, :2]), touch_xy_mean_baseline_mm=mm((const - t)[:, :2]))
+            result.update({f"{name}_error_mm": mm(p - t), f"{name}_mean_baseline_mm": mm(const - t),
+                           f"{name}_xy_error_mm": mm((p - t)[:, :2]),
+                           f"{name}_xy_mean_baseline_mm": mm((const - t)[:, :2])})
     if config.has_alignment:
         result.update(align_accuracy_aligned=aligned_ok / n,
                       align_accuracy_misaligned=misaligned_ok / max(misaligned_rows, 1),

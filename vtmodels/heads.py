@@ -12,6 +12,7 @@
   :class:`AlignmentHead` (Linear on z, logit that the haptic and visual streams are aligned) and
   :class:`EndEffectorHead` (MLP z_dim-128-64-32-3 on the action-conditioned feature, next tip position).
   :class:`TouchHead` (MLP z_dim-128-64-3 on z, the hindsight touch offset; vt's addition, off by default).
+  :class:`HoleHead` (the same MLP, the hindsight hole offset; vt's addition, off by default).
 """
 
 from __future__ import annotations
@@ -146,6 +147,15 @@ class TouchHead(EndEffectorHead):
     """MLP z_dim-128-64-3 on z itself (no action) -> the hindsight touch offset (where the tip will first be
     in contact, relative to now), in units of TOUCH_SCALE_M. On z rather than the action-conditioned feature:
     the point is that the representation carries where the box is."""
+
+    def __init__(self, z_dim: int):
+        super().__init__(z_dim, 3, hidden=(128, 64))
+
+
+class HoleHead(EndEffectorHead):
+    """MLP z_dim-128-64-3 on z -> the hindsight hole offset: where the robot's own insertion of this episode
+    ended (the hole's bottom), relative to the tip now, in units of TOUCH_SCALE_M (vtdata.loader.hole_targets).
+    On z, like TouchHead: what a policy on the frozen z needs is where the hole is relative to the peg."""
 
     def __init__(self, z_dim: int):
         super().__init__(z_dim, 3, hidden=(128, 64))

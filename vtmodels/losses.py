@@ -7,7 +7,8 @@ Targets read from the batch:
 * ``has_partner`` (B,) in {0, 1} - rows whose misaligned pair is real (needed only when the outputs
   carry ``align_logit_misaligned``);
 * ``ee_next`` (B, 3) next end-effector position;
-* ``touch_offset`` (B, 3) m and ``has_touch`` (B,) in {0, 1} - only when ``config.has_touch``.
+* ``touch_offset`` (B, 3) m and ``has_touch`` (B,) in {0, 1} - only when ``config.has_touch``;
+* ``hole_offset`` (B, 3) m and ``has_hole`` (B,) in {0, 1} - only when ``config.has_hole``.
 
 Terms (each already multiplied by its weight from the config):
 
@@ -25,7 +26,8 @@ Terms (each already multiplied by its weight from the config):
   normalized with the proprioception statistics of x, y, z);
 * ``kl``: KL(N(mu, var) || N(0, I)) summed over z, mean over rows (PoE only);
 * ``touch``: MSE of the hindsight touch offset in units of TOUCH_SCALE_M (mean over the 3 axes and the
-  rows with has_touch; 0 when none has) - only when ``config.has_touch``.
+  rows with has_touch; 0 when none has) - only when ``config.has_touch``;
+* ``hole``: the same for the hindsight hole offset over the rows with has_hole - only when ``config.has_hole``.
 
 Terms whose head does not exist for the configuration (flow without rgb, alignment without both a
 vision and a haptic modality, KL for concat fusion) are absent from the dict.
@@ -53,7 +55,7 @@ def flow_endpoint_error(pred: torch.Tensor, target: torch.Tensor, mask: torch.Te
     return (epe * mask).sum() / mask.sum().clamp_min(1.0)
 
 
-DENOMINATORS = ("rows", "flow_pixels", "pixels", "partner_rows", "touch_rows")
+DENOMINATORS = ("rows", "flow_pixels", "pixels", "partner_rows", "touch_rows", "hole_rows")
 TOUCH_SCALE_M = 0.05  # the touch offset is learned in units of 5 cm (offsets span about +-0.2 m)
 MOTION_PX = 1e-3  # a valid pixel whose flow is longer than this (pixels) moves
 
@@ -82,6 +84,8 @@ def loss_denominators(batch: dict, config: ModelConfig) -> dict[str, torch.Tenso
         out["partner_rows"] = batch["has_partner"].sum(dtype=torch.float64)
     if config.has_touch:
         out["touch_rows"] = _target(batch, "has_touch").sum(dtype=torch.float64)
+    if config.has_hole:
+        out["hole_rows"] = _target(batch, "has_hole").sum(dtype=torch.float64)
     return out
 
 
@@ -132,6 +136,11 @@ def compute_losses(outputs: dict, batch: dict, config: ModelConfig,
         rows = _target(batch, "has_touch").to(pred.dtype).reshape(-1, 1)
         target = _target(batch, "touch_offset").to(pred.dtype) / TOUCH_SCALE_M
         terms["touch"] = config.touch_weight * (((pred - target) ** 2) * rows).sum() / (per("touch_rows") * 3)
+    if config.has_hole:
+        pred = outputs["hole_offset"]
+        rows = _target(batch, "has_hole").to(pred.dtype).reshape(-1, 1)
+        target = _target(batch, "hole_offset").to(pred.dtype) / TOUCH_SCALE_M
+        terms["hole"] = config.hole_weight * (((pred - target) ** 2) * rows).sum() / (per("hole_rows") * 3)
     if config.fusion == "poe":
         terms["kl"] = config.kl_weight * kl_to_standard_normal(outputs["mu"], outputs["var"]).sum() / per("rows")
     terms["total"] = torch.stack(list(terms.values())).sum()

@@ -36,6 +36,7 @@ from .heads import (
     AlignmentHead,
     ContactHead,
     EndEffectorHead,
+    HoleHead,
     OpticalFlowDecoder,
     TouchHead,
 )
@@ -75,7 +76,16 @@ class ModelConfig:
     target: a head on z predicts where the tip will first be in contact relative to now
     (vtdata.loader.touch_targets; MSE in units of 5 cm over the frames that have one). The ablation found
     that z trained on the paper's objectives does not say where the hole is (results/ablation), and a
-    policy cannot find the hole without it.
+    policy cannot find the hole without it. ``hole_weight`` (default 0: off) adds vt's hindsight hole
+    target: a head on z predicts where the robot's own insertion of the episode ended - the hole's bottom -
+    relative to the tip now (vtdata.loader.hole_targets, from the tip's positions, the F/T contact label
+    and the fixture's height; MSE in units of 5 cm over the frames of episodes that completed).
+    ``image_keypoints`` (default 0: the paper's image encoder) gives the RGB and depth encoders K
+    spatial-softmax keypoints each (vtmodels.encoders.SpatialSoftmax): the expected image coordinates of K
+    learned feature maps at 1/4 of the input resolution, appended to the pooled features before the output
+    layer, so that where things are in the image reaches z explicitly (at 64 px the paper's encoder pools
+    a 1 x 1 map). ``coord_channels`` (default false) adds two input channels holding each pixel's column
+    and row in [-1, 1] to the RGB and depth encoders (CoordConv).
     """
 
     modalities: tuple[str, ...] = DEFAULT_MODALITIES
@@ -93,6 +103,9 @@ class ModelConfig:
     ee_weight: float = 1.0
     kl_weight: float = 0.05
     touch_weight: float = 0.0
+    hole_weight: float = 0.0
+    image_keypoints: int = 0
+    coord_channels: bool = False
 
     def __post_init__(self):
         mods = self.modalities
@@ -116,9 +129,15 @@ class ModelConfig:
         if self.image_size < 16:
             raise ValueError(f"image_size must be at least 16, got {self.image_size}")
         for name in ("flow_weight", "flow_mask_weight", "contact_weight", "align_weight",
-                     "misalign_weight", "ee_weight", "kl_weight", "touch_weight"):
+                     "misalign_weight", "ee_weight", "kl_weight", "touch_weight", "hole_weight"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        k = self.image_keypoints
+        if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= 256:
+            raise ValueError(f"image_keypoints must be a whole number in [0, 256] (0: the paper's image encoder), "
+                             f"got {k!r}")
+        if not isinstance(self.coord_channels, bool):
+            raise ValueError(f"coord_channels must be true or false, got {self.coord_channels!r}")
 
     @property
     def has_flow(self) -> bool:
@@ -136,15 +155,20 @@ class ModelConfig:
         return self.touch_weight > 0
 
     @property
+    def has_hole(self) -> bool:
+        """The hindsight hole head and loss (vt's addition to the paper's objectives) exist when weighted."""
+        return self.hole_weight > 0
+
+    @property
     def haptic_modalities(self) -> tuple[str, ...]:
         return tuple(m for m in self.modalities if m in HAPTIC)
 
 
 def _build_encoder(name: str, config: ModelConfig) -> nn.Module:
     if name == "rgb":
-        return ImageEncoder(config.z_dim)
+        return ImageEncoder(config.z_dim, keypoints=config.image_keypoints, coords=config.coord_channels)
     if name == "depth":
-        return DepthEncoder(config.z_dim)
+        return DepthEncoder(config.z_dim, keypoints=config.image_keypoints, coords=config.coord_channels)
     if name == "ft":
         return ForceTorqueEncoder(config.z_dim)
     if name == "proprio":
@@ -182,6 +206,7 @@ class MultimodalModel(nn.Module):
         self.align_head = AlignmentHead(config.z_dim) if config.has_alignment else None
         self.ee_head = EndEffectorHead(config.z_dim, config.ee_dim)
         self.touch_head = TouchHead(config.z_dim) if config.has_touch else None
+        self.hole_head = HoleHead(config.z_dim) if config.has_hole else None
 
     # ------------------------------------------------------------------ parameter groups
     def representation_modules(self) -> list[nn.Module]:
@@ -265,6 +290,8 @@ class MultimodalModel(nn.Module):
         out["ee_next"] = self.ee_head(feature)
         if self.touch_head is not None:
             out["touch_offset"] = self.touch_head(z)
+        if self.hole_head is not None:
+            out["hole_offset"] = self.hole_head(z)
         if self.flow_decoder is not None:
             out["flow"], out["flow_mask_logit"] = self.flow_decoder(feature, skips, tuple(batch["rgb"].shape[-2:]))
         if self.align_head is not None:

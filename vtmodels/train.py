@@ -148,8 +148,15 @@ class TrainConfig:
 def model_config_to_dict(config: ModelConfig) -> dict[str, Any]:
     d = dataclasses.asdict(config)
     d["modalities"] = list(config.modalities)
-    if not config.has_touch:  # models without vt's touch target keep the dict (and fingerprints) they had
+    # models without vt's additions keep the dict (and the pipeline fingerprints) they had
+    if not config.has_touch:
         d.pop("touch_weight")
+    if not config.has_hole:
+        d.pop("hole_weight")
+    if not config.image_keypoints:
+        d.pop("image_keypoints")
+    if not config.coord_channels:
+        d.pop("coord_channels")
     return d
 
 
@@ -600,6 +607,8 @@ def _denominator_keys(config: ModelConfig) -> tuple[str, ...]:
         keys.append("partner_rows")
     if config.has_touch:
         keys.append("touch_rows")
+    if config.has_hole:
+        keys.append("hole_rows")
     return tuple(keys)
 
 
@@ -676,6 +685,8 @@ def _term_names(config: ModelConfig) -> list[str]:
         names.append("kl")
     if config.has_touch:
         names.append("touch")
+    if config.has_hole:
+        names.append("hole")
     return sorted(names)
 
 
@@ -922,11 +933,43 @@ def load_checkpoint(directory: str | os.PathLike) -> tuple[MultimodalModel, dict
 
     directory = Path(directory)
     meta = read_metadata(directory)
-    model = MultimodalModel(model_config_from_dict(meta["model_config"]))
+    try:
+        config = model_config_from_dict(meta["model_config"])
+    except TypeError as exc:  # a field this version of vt does not know
+        raise ValueError(f"{directory / CHECKPOINT_FILE}: its model config does not fit this version of vt ({exc}); "
+                         f"use the vt version that trained it (code_version in the file)") from None
+    model = MultimodalModel(config)
     weights = _read_checked(directory, WEIGHTS_FILE, meta.get("files", {}).get(WEIGHTS_FILE))
+    check_weights_fit(model, load(weights), directory)
     model.load_state_dict(load(weights), strict=True)
     model.eval()
     return model, meta
+
+
+# the options whose layers a checkpoint's weights must have (parameter-name fragment -> option)
+_OPTION_LAYERS = (("keypoints.", "image_keypoints"), ("hole_head.", "hole_weight"), ("touch_head.", "touch_weight"))
+
+
+def check_weights_fit(model: nn.Module, state: dict, directory) -> None:
+    """ValueError naming the model option when a checkpoint's weights do not fit the model its config builds
+    (e.g. a config asking for keypoint layers that the paper-model weights do not have)."""
+    want, have = set(model.state_dict()), set(state)
+    missing, extra = sorted(want - have), sorted(have - want)
+    shapes = sorted(k for k in want & have if tuple(model.state_dict()[k].shape) != tuple(state[k].shape))
+    if not (missing or extra or shapes):
+        return
+    options = sorted({opt for frag, opt in _OPTION_LAYERS for k in missing + extra if frag in k})
+    if any(k.startswith("encoders.") and k.endswith("convs.0.0.weight") for k in shapes):
+        options.append("coord_channels")
+    if any(k.endswith(".out.weight") for k in shapes):
+        options.append("image_keypoints / z_dim")
+    what = f" ({', '.join(options)})" if options else ""
+    raise ValueError(f"{directory}: the weights do not fit the model its config describes{what}: "
+                     + "; ".join(x for x in (f"missing {', '.join(missing[:4])}" if missing else "",
+                                             f"unexpected {', '.join(extra[:4])}" if extra else "",
+                                             f"other shapes {', '.join(shapes[:4])}" if shapes else "") if x)
+                     + ". The option was not used to train these weights: train a model with it (`vt train-repr "
+                       "...`) or leave it out")
 
 
 class FrozenEncoder(nn.Module):
