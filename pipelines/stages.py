@@ -698,7 +698,7 @@ class EvalReprConfig:
 
 EVAL_FIGURES = ("flow_epe_px", "flow_zero_epe_px", "contact_accuracy", "contact_majority_accuracy", "contact_f1",
                 "align_accuracy", "ee_error_mm", "ee_no_motion_error_mm", "touch_xy_error_mm",
-                "touch_xy_mean_baseline_mm", "frames")
+                "touch_xy_mean_baseline_mm", "hole_xy_error_mm", "hole_xy_mean_baseline_mm", "frames")
 
 
 @register
@@ -718,6 +718,59 @@ class EvalRepr(Stage):
         out.write_text(json.dumps(result, indent=2, default=str) + "\n")
         figures = {k: _num(result[k]) for k in EVAL_FIGURES if k in result}
         return StageResult(Artifact("eval", id=file_id(out), path=str(out)), figures=figures)
+
+
+@dataclass(frozen=True)
+class ProbeConfig:
+    """`vt probe`'s options (vtrl.probe): fresh episodes (one placement each), their length, seed, peg, and
+    the share of the episodes the probes are fitted on (scored on the rest)."""
+
+    episodes: int = 300
+    steps: int = 40
+    seed: int = 99
+    peg: str = "square"
+    fit_share: float = 0.7
+
+    def __post_init__(self):
+        from vtdata.cell.shapes import PEG_SHAPES
+
+        if not isinstance(self.episodes, int) or self.episodes < 4:
+            raise ValueError(f"episodes must be a whole number >= 4 (placements to fit and score), got "
+                             f"{self.episodes!r}")
+        if not isinstance(self.steps, int) or self.steps < 1:
+            raise ValueError(f"steps must be a whole number >= 1, got {self.steps!r}")
+        if not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a whole number >= 0, got {self.seed!r}")
+        if self.peg not in PEG_SHAPES:
+            raise ValueError(f"unknown peg {self.peg!r}; choose one of: {', '.join(PEG_SHAPES)}")
+        if not 0.0 < self.fit_share < 1.0:
+            raise ValueError(f"fit_share must be in (0, 1), got {self.fit_share!r}")
+
+
+@register
+class Probe(Stage):
+    kind = "probe"
+    help = "probe a frozen representation for the tip's position relative to the hole on fresh placements " \
+           "(vt probe; linear and MLP, R2 and mm): the leading indicator before RL"
+    config_type = ProbeConfig
+    inputs = {"model": "model"}
+    output = "probe"
+
+    def run(self, ctx):
+        from vtrl.probe import probe_encoder
+
+        c = ctx.config
+        result = probe_encoder(ctx.inputs["model"].path, episodes=c.episodes, steps=c.steps, seed=c.seed, peg=c.peg,
+                               fit_share=c.fit_share, progress=ctx.progress)
+        out = ctx.out_dir / "probe.json"
+        out.write_text(json.dumps(result, indent=2) + "\n")
+        figures = {"frames": result["frames"], "episodes": result["episodes"]}
+        for name in ("linear", "mlp"):
+            if name in result:
+                figures[f"{name}_r2"] = [result[name]["r2"][a] for a in ("x", "y", "z")]
+                figures[f"{name}_xy_error_mm"] = result[name]["xy_error_mm"]
+        figures["xy_baseline_mm"] = result["linear"]["xy_baseline_mm"]
+        return StageResult(Artifact("probe", id=file_id(out), path=str(out)), figures=figures)
 
 
 # --- the TRPO policy (vtrl/policy.py) ------------------------------------------------------------------------
@@ -834,9 +887,20 @@ class PolicyEvalConfig:
     occlude: tuple[int, ...] = ()  # (START, END) policy steps with the camera blacked out, as --occlude
     push_step: int = -1  # with push_force_n: a sideways push on the arm at this step, as --push
     push_force_n: float = 0.0
+    box_range_mm: float | None = None  # box placements as --box-range-mm (None: the policy's training range)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        if d["box_range_mm"] is None:  # evaluations without the option keep their fingerprints
+            d.pop("box_range_mm")
+        return d
 
     def __post_init__(self):
         from vtdata.cell.shapes import PEG_SHAPES
+
+        if self.box_range_mm is not None and not (isinstance(self.box_range_mm, (int, float))
+                                                  and 0 <= self.box_range_mm <= 60):
+            raise ValueError(f"box_range_mm must be a number in [0, 60] (mm) or null, got {self.box_range_mm!r}")
 
         if self.occlude and (len(self.occlude) != 2 or not 0 <= self.occlude[0] < self.occlude[1]):
             raise ValueError(f"occlude must be [START, END] steps with 0 <= START < END, got {list(self.occlude)!r}")
@@ -887,7 +951,14 @@ class EvalPolicy(_NeedsModule):
         trained = load_policy(directory)
         pegs = list(ctx.config.pegs) or [trained.config.peg]
         options = {"clearance_mm": ctx.config.clearance_mm, "image_size": trained.config.image_size,
-                   "max_steps": trained.config.max_steps, **trained.config.sensor_options()}
+                   "max_steps": trained.config.max_steps, **trained.config.sensor_options(),
+                   **trained.config.placement_options()}
+        if ctx.config.box_range_mm is not None:
+            from vtrl.policy import PolicyConfig
+
+            options.update(PolicyConfig(box_range_mm=ctx.config.box_range_mm).placement_options())
+        if trained.features.kind == "privileged":
+            options["camera"] = False  # the privileged state uses no image
         if ctx.config.occlude:  # the cell's perturbations, as `vt eval --occlude / --push`
             options["occlude"] = tuple(ctx.config.occlude)
         if ctx.config.push_step >= 0:

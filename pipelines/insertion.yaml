@@ -1,0 +1,154 @@
+# Policies on the frozen representation insert the peg (issue: make z carry where the hole is).
+#
+# The ablation (results/ablation) found that no policy on a learned z inserts because z does not say where the
+# hole is, and that the privileged policy inserted but never completed. This experiment changes, one at a
+# time and each as a named option with its own row:
+#   * the data: `explore` episodes (random motion for 0-80 steps, then the heuristic inserts), so every episode
+#     is a new box placement that ends in the hole (400 placements against the ablation's 60), pressed on the
+#     hole's floor for 5 steps (settle_steps), where the robot's own F/T contact marks the completion;
+#   * the objective: vt's hindsight hole target (model.hole_weight): a head on z predicts where the robot's own
+#     insertion of the episode ended, relative to the tip (vtdata.loader.hole_targets: tip positions, the F/T
+#     contact label and the fixture's height; no simulator truth). The paper's model and objectives stay the
+#     baseline row (repr-paper);
+#   * the encoder: spatial-softmax keypoints in the image encoders (model.image_keypoints);
+#   * RL: the completion credit (PolicyConfig.completion_credit) and the insertion reward's 2 mm depth
+#     (RewardParams.insert_depth), without which the best policy stops short of the bottom or on the box top.
+# The leading indicator (probe-*) runs before any RL: fresh placements, linear and MLP probes of the tip's
+# position relative to the hole. Every policy is evaluated deterministically on the same 50 episodes of seed
+# 1000, placements no collection or training episode used (they use seeds 0-2).
+#
+#   vt run insertion                                   # everything (hours on a 2-core CPU; resumable)
+#   vt run insertion --only probe-hole                 # one stage and what it needs
+#   vt compare runs/insertion --out results/insertion
+#
+# The paper's budget (a GPU workstation): 100k frames, 20 epochs, 1.2k episodes of 500 steps:
+#   vt run insertion --workdir runs/insertion-paper --set collect.episodes=1100 --set collect.max_steps=250 \
+#     --set repr-paper.epochs=20 --set repr-hole.epochs=20 --set repr-hole-kp.epochs=20 \
+#     --set repr-vision.epochs=20 --set repr-haptic.epochs=20 \
+#     --set repr-paper.device=cuda ... (each repr-*), and for each pol-*: --set pol-X.episodes=1200 \
+#     --set pol-X.max_steps=500
+name: insertion
+description: >-
+  Square peg, 2 mm clearance, the cell's default box range: the paper's representation against vt's hindsight
+  hole target (with and without image keypoints), probed for where the hole is on fresh placements, then TRPO
+  policies on each frozen representation, on vision only and haptics only, and on the privileged state, over
+  policy seeds, each evaluated on the same 50 unseen placements; the privileged policy's tolerance to an error
+  in the hole's position; completion against the box's placement range.
+stages:
+  - name: collect
+    config:
+      policy: explore
+      pegs: [square]
+      episodes: 400
+      seed: 0
+      max_steps: 200
+      settle_steps: 5
+      image_size: 64
+    runtime: {workers: 2}
+  - name: label
+    config:
+      alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}
+  - name: validate
+  - name: push
+
+  # --- representations: the paper's, + the hole target, + keypoints; vision / haptics only with the target
+  - name: repr-paper
+    kind: train-repr
+    inputs: {dataset: push}
+    config: &repr
+      epochs: 8
+      batch_size: 64
+      lr: 0.0003
+      val_fraction: 0.1
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio]}
+  - name: repr-hole
+    kind: train-repr
+    inputs: {dataset: push}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
+  - name: repr-hole-kp
+    kind: train-repr
+    inputs: {dataset: push}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0,
+              image_keypoints: 16}
+  - name: repr-vision
+    kind: train-repr
+    inputs: {dataset: push}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth], hole_weight: 1.0}
+  - name: repr-haptic
+    kind: train-repr
+    inputs: {dataset: push}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [ft, proprio], hole_weight: 1.0}
+
+  # --- the leading indicator, before any RL
+  - {name: probe-paper, kind: probe, inputs: {model: repr-paper}, config: &probe {episodes: 300, steps: 40, seed: 99}}
+  - {name: probe-hole, kind: probe, inputs: {model: repr-hole}, config: *probe}
+  - {name: probe-hole-kp, kind: probe, inputs: {model: repr-hole-kp}, config: *probe}
+  - {name: probe-vision, kind: probe, inputs: {model: repr-vision}, config: *probe}
+  - {name: probe-haptic, kind: probe, inputs: {model: repr-haptic}, config: *probe}
+
+  # --- policies: the privileged state (3 seeds), the hole-target representation (3 seeds), the others (1)
+  - name: pol-priv-s0
+    kind: train-policy
+    inputs: {model: none}
+    config: &policy
+      peg: square
+      episodes: 1000
+      max_steps: 200
+      seed: 0
+      envs: 2
+      image_size: 64
+      steps_per_update: 2048
+      eval_every: 200
+      eval_episodes: 10
+  - {name: pol-priv-s1, kind: train-policy, inputs: {model: none}, config: {<<: *policy, seed: 1}}
+  - {name: pol-priv-s2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, seed: 2}}
+  - {name: pol-hole-s0, kind: train-policy, inputs: {model: repr-hole}, config: *policy}
+  - {name: pol-hole-s1, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, seed: 1}}
+  - {name: pol-hole-s2, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, seed: 2}}
+  - {name: pol-paper-s0, kind: train-policy, inputs: {model: repr-paper}, config: *policy}
+  - {name: pol-hole-kp-s0, kind: train-policy, inputs: {model: repr-hole-kp}, config: *policy}
+  - {name: pol-vision-s0, kind: train-policy, inputs: {model: repr-vision}, config: *policy}
+  - {name: pol-haptic-s0, kind: train-policy, inputs: {model: repr-haptic}, config: *policy}
+
+  - {name: eval-priv-s0, kind: eval, inputs: {policy: pol-priv-s0}, config: &eval {episodes: 50, seed: 1000},
+     runtime: &workers {workers: 2}}
+  - {name: eval-priv-s1, kind: eval, inputs: {policy: pol-priv-s1}, config: *eval, runtime: *workers}
+  - {name: eval-priv-s2, kind: eval, inputs: {policy: pol-priv-s2}, config: *eval, runtime: *workers}
+  - {name: eval-hole-s0, kind: eval, inputs: {policy: pol-hole-s0}, config: *eval, runtime: *workers}
+  - {name: eval-hole-s1, kind: eval, inputs: {policy: pol-hole-s1}, config: *eval, runtime: *workers}
+  - {name: eval-hole-s2, kind: eval, inputs: {policy: pol-hole-s2}, config: *eval, runtime: *workers}
+  - {name: eval-paper-s0, kind: eval, inputs: {policy: pol-paper-s0}, config: *eval, runtime: *workers}
+  - {name: eval-hole-kp-s0, kind: eval, inputs: {policy: pol-hole-kp-s0}, config: *eval, runtime: *workers}
+  - {name: eval-vision-s0, kind: eval, inputs: {policy: pol-vision-s0}, config: *eval, runtime: *workers}
+  - {name: eval-haptic-s0, kind: eval, inputs: {policy: pol-haptic-s0}, config: *eval, runtime: *workers}
+
+  # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)
+  - {name: pol-priv-noise2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 2.0}}
+  - {name: pol-priv-noise5, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 5.0}}
+  - {name: pol-priv-noise10, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 10.0}}
+  - {name: eval-priv-noise2, kind: eval, inputs: {policy: pol-priv-noise2}, config: *eval, runtime: *workers}
+  - {name: eval-priv-noise5, kind: eval, inputs: {policy: pol-priv-noise5}, config: *eval, runtime: *workers}
+  - {name: eval-priv-noise10, kind: eval, inputs: {policy: pol-priv-noise10}, config: *eval, runtime: *workers}
+
+  # --- how far vision carries: completion against the box's placement range (fixed, +-20 mm, +-50 mm; the
+  # default 120 x 240 mm is the rows above)
+  - {name: pol-priv-range0, kind: train-policy, inputs: {model: none}, config: {<<: *policy, box_range_mm: 0}}
+  - {name: pol-priv-range20, kind: train-policy, inputs: {model: none}, config: {<<: *policy, box_range_mm: 20}}
+  - {name: pol-priv-range50, kind: train-policy, inputs: {model: none}, config: {<<: *policy, box_range_mm: 50}}
+  - {name: pol-hole-range0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, box_range_mm: 0}}
+  - {name: pol-hole-range20, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, box_range_mm: 20}}
+  - {name: pol-hole-range50, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, box_range_mm: 50}}
+  - {name: eval-priv-range0, kind: eval, inputs: {policy: pol-priv-range0}, config: *eval, runtime: *workers}
+  - {name: eval-priv-range20, kind: eval, inputs: {policy: pol-priv-range20}, config: *eval, runtime: *workers}
+  - {name: eval-priv-range50, kind: eval, inputs: {policy: pol-priv-range50}, config: *eval, runtime: *workers}
+  - {name: eval-hole-range0, kind: eval, inputs: {policy: pol-hole-range0}, config: *eval, runtime: *workers}
+  - {name: eval-hole-range20, kind: eval, inputs: {policy: pol-hole-range20}, config: *eval, runtime: *workers}
+  - {name: eval-hole-range50, kind: eval, inputs: {policy: pol-hole-range50}, config: *eval, runtime: *workers}

@@ -1,0 +1,294 @@
+"""vt's additions for making z carry where the hole is, each against a hand-computed case: the hindsight hole
+target, spatial-softmax keypoints and coordinate channels, the probe, the completion credit, the explore
+policy, the privileged state's hole noise, the camera-less cell and the placement ranges."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from vtdata.loader import hole_targets
+
+
+# ------------------------------------------------------------------------------------------ hole targets
+def test_hole_targets_hand_computed():
+    """Five frames: the tip descends; the next cycle of frame 3 is in contact with the tip at the floor
+    (z = 0.010 m), so P = ee_next[3] and every frame gets P - ee[t]."""
+    ee = np.array([[0.50, 0.00, 0.100], [0.51, 0.01, 0.060], [0.52, 0.01, 0.030], [0.52, 0.01, 0.015],
+                   [0.521, 0.011, 0.010]])
+    ee_next = np.r_[ee[1:], ee[-1:]]
+    contact = np.array([0.0, 0.0, 1.0, 1.0, 1.0])  # frame 2's next cycle touches too, at 15 mm: a wall, not the floor
+    offset, valid = hole_targets(ee, ee_next, contact, bottom_z=0.010)
+    assert valid.tolist() == [1.0] * 5
+    bottom = np.array([0.521, 0.011, 0.010])
+    np.testing.assert_allclose(offset, bottom - ee, atol=1e-7)
+    np.testing.assert_allclose(offset[0], [0.021, 0.011, -0.090], atol=1e-7)
+
+
+def test_hole_targets_need_contact_at_the_floor_height():
+    ee = np.array([[0.50, 0.0, 0.05], [0.50, 0.0, 0.011], [0.50, 0.0, 0.011]])
+    ee_next = np.r_[ee[1:], ee[-1:]]
+    # at the floor's height but no F/T contact: nothing
+    assert hole_targets(ee, ee_next, np.zeros(3), 0.010)[1].sum() == 0
+    # pressing on the table beside the box (z = 0, 10 mm under the floor): not a completion
+    table = np.array([[0.50, 0.0, 0.05], [0.50, 0.0, 0.0], [0.50, 0.0, 0.0]])
+    assert hole_targets(table, np.r_[table[1:], table[-1:]], np.ones(3), 0.010)[1].sum() == 0
+    # within the 2 mm tolerance of the floor, in contact: the target
+    offset, valid = hole_targets(ee, ee_next, np.array([0.0, 1.0, 1.0]), 0.010)
+    assert valid.sum() == 3 and offset[0, 2] == pytest.approx(-0.039)
+
+
+def test_hole_bottom_is_the_cells_fixture_height():
+    """The floor's height used by the loader is where a completed insertion's tip really is in the cell."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.cell.scene import HOLE_BOTTOM_Z
+
+    env = PegInsertionEnv(peg="square", camera=False)
+    try:
+        env.reset(seed=3)
+        bottom = env.data.site_xpos[env.model.site("hole_bottom").id]
+        assert bottom[2] == pytest.approx(HOLE_BOTTOM_Z, abs=1e-9)
+    finally:
+        env.close()
+
+
+# ------------------------------------------------------------------------------------------ keypoints
+def test_spatial_softmax_finds_one_bright_spot():
+    """An 8 x 8 map, zero but one pixel (row 2, column 5): with the identity 1 x 1 convolution and a cold
+    softmax the keypoint is that pixel's centre, x = -1 + (2*5 + 1)/8 = 0.375, y = -1 + (2*2 + 1)/8 = -0.375."""
+    from vtmodels.encoders import SpatialSoftmax
+
+    ss = SpatialSoftmax(1, 1)
+    with torch.no_grad():
+        ss.conv.weight.fill_(1.0)
+        ss.conv.bias.zero_()
+        ss.log_temperature.fill_(math.log(0.01))
+    x = torch.zeros(1, 1, 8, 8)
+    x[0, 0, 2, 5] = 1.0
+    out = ss(x)
+    assert out.shape == (1, 2)
+    assert out[0, 0].item() == pytest.approx(0.375, abs=1e-4)
+    assert out[0, 1].item() == pytest.approx(-0.375, abs=1e-4)
+    # a flat map: the centre (0, 0)
+    assert ss(torch.zeros(1, 1, 8, 8)).abs().max().item() < 1e-6
+
+
+def test_coordinate_channels_hand_computed():
+    from vtmodels.encoders import coordinate_channels
+
+    out = coordinate_channels(torch.zeros(2, 3, 2, 4))
+    assert out.shape == (2, 5, 2, 4)
+    assert out[1, 3, 0].tolist() == pytest.approx([-0.75, -0.25, 0.25, 0.75])  # columns
+    assert out[1, 4, :, 0].tolist() == pytest.approx([-0.5, 0.5])  # rows
+
+
+def test_keypoint_options_leave_the_paper_encoder_unchanged_and_are_recorded():
+    from vtmodels.model import ModelConfig, MultimodalModel
+    from vtmodels.train import model_config_to_dict
+
+    paper = MultimodalModel(ModelConfig(image_size=64))
+    assert paper.encoder_parameter_counts()["rgb"] == 456_160  # the paper's table
+    assert "image_keypoints" not in model_config_to_dict(paper.config)  # old fingerprints stay
+    kp = MultimodalModel(ModelConfig(image_size=64, image_keypoints=8, coord_channels=True, hole_weight=1.0))
+    # + 1x1 conv 64 -> 8 (520) + temperature (1) + 16 more inputs to the output layer (16 * 256) + 2 input channels
+    # (2 * 16 * 7 * 7)
+    assert kp.encoder_parameter_counts()["rgb"] == 456_160 + 520 + 1 + 16 * 256 + 2 * 16 * 49
+    d = model_config_to_dict(kp.config)
+    assert d["image_keypoints"] == 8 and d["coord_channels"] is True and d["hole_weight"] == 1.0
+    batch = {"rgb": torch.rand(2, 3, 64, 64), "depth": torch.rand(2, 1, 64, 64), "ft": torch.zeros(2, 32, 6),
+             "proprio": torch.zeros(2, 13), "action": torch.zeros(2, 3)}
+    out = kp(batch)
+    assert out["hole_offset"].shape == (2, 3) and out["z"].shape == (2, 128)
+    with pytest.raises(ValueError, match="image_keypoints"):
+        ModelConfig(image_keypoints=-1)
+
+
+def test_hole_loss_by_hand():
+    from vtmodels.losses import TOUCH_SCALE_M, compute_losses
+    from vtmodels.model import ModelConfig
+
+    config = ModelConfig(modalities=("ft", "proprio"), fusion="concat", z_dim=4, hole_weight=2.0)
+    outputs = {"contact_logit": torch.zeros(2), "ee_next": torch.zeros(2, 3),
+               "hole_offset": torch.tensor([[1.0, 0.0, 0.0], [5.0, 5.0, 5.0]])}
+    batch = {"contact_next": torch.zeros(2), "ee_next": torch.zeros(2, 3),
+             "hole_offset": torch.tensor([[0.0, 0.0, TOUCH_SCALE_M], [9.0, 9.0, 9.0]]),
+             "has_hole": torch.tensor([1.0, 0.0])}
+    terms = compute_losses(outputs, batch, config)
+    # row 0 only: target (0, 0, 1) in 5 cm units, prediction (1, 0, 0): squared error 2 over 3 axes, times 2
+    assert terms["hole"].item() == pytest.approx(2.0 * 2.0 / 3.0)
+
+
+# ------------------------------------------------------------------------------------------ the probe
+def test_probe_recovers_a_known_linear_answer_and_not_noise():
+    from vtrl.probe import probe_features
+
+    rng = np.random.default_rng(0)
+    episodes = np.repeat(np.arange(40), 25)
+    z = rng.normal(size=(len(episodes), 16))
+    a = rng.normal(size=(16, 3)) * 0.01
+    target = z @ a + rng.normal(size=(len(z), 3)) * 1e-5
+    out = probe_features(z, target, episodes, mlp=False)
+    assert out["fit_episodes"] == 28 and out["scored_episodes"] == 12
+    assert min(out["linear"]["r2"].values()) > 0.999
+    assert out["linear"]["xy_error_mm"] < 0.1 < out["linear"]["xy_baseline_mm"]
+    noise = rng.normal(size=(len(z), 3)) * 0.01
+    out = probe_features(z, noise, episodes, mlp=True)
+    assert max(out["linear"]["r2"].values()) < 0.05 and max(out["mlp"]["r2"].values()) < 0.05
+
+
+def test_probe_mlp_fits_a_nonlinear_answer_the_linear_probe_misses():
+    from vtrl.probe import probe_features
+
+    rng = np.random.default_rng(1)
+    episodes = np.repeat(np.arange(60), 20)
+    z = rng.uniform(-1, 1, size=(len(episodes), 4))
+    target = 0.01 * np.c_[np.abs(z[:, 0]), z[:, 1] ** 2, np.abs(z[:, 2])]  # even functions: no linear signal
+    out = probe_features(z, target, episodes, mlp=True)
+    assert max(out["linear"]["r2"].values()) < 0.1
+    assert min(out["mlp"]["r2"].values()) > 0.8
+
+
+def test_probe_is_split_by_episode_and_needs_placements():
+    from vtrl.probe import probe_features
+
+    with pytest.raises(ValueError, match="4 episodes"):
+        probe_features(np.zeros((6, 2)), np.zeros((6, 3)), np.array([0, 0, 1, 1, 2, 2]))
+
+
+# ------------------------------------------------------------------------------------------ RL parts
+def test_completion_credit_hand_computed():
+    """gamma 0.9, time limit 10: completing at step 8 leaves 2 steps, credit 10 (0.9 + 0.81) = 17.1."""
+    from vtrl.policy import CompletionCredit
+
+    class Cell:
+        class config:
+            max_steps = 10
+
+            class reward:
+                r_completion = 10.0
+
+    class Env:
+        unwrapped = Cell()
+
+    wrapper = CompletionCredit.__new__(CompletionCredit)
+    wrapper.env, wrapper.gamma = Env(), 0.9
+    assert wrapper.credit(2) == pytest.approx(17.1)
+    assert wrapper.credit(0) == 0.0
+    wrapper.gamma = 1.0
+    assert wrapper.credit(3) == pytest.approx(30.0)
+
+
+def test_completion_credit_in_the_cell():
+    """The heuristic completes; the training env pays the cell's reward plus the credit on that step only."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.policies import HeuristicPolicy
+    from vtrl.policy import CompletionCredit
+
+    env = CompletionCredit(PegInsertionEnv(peg="square", camera=False, max_steps=150), gamma=0.99)
+    try:
+        obs, info = env.reset(seed=0)
+        policy = HeuristicPolicy(0.01)
+        policy.reset(np.random.default_rng(0), info)
+        for _ in range(150):
+            before = env.unwrapped._return
+            obs, reward, terminated, truncated, info = env.step(policy.act(obs, info))
+            paid = env.unwrapped._return - before
+            if terminated:
+                left = 150 - info["step"]
+                assert info["completed"] and left > 0
+                assert reward == pytest.approx(paid + 10.0 * 0.99 * (1 - 0.99 ** left) / 0.01)
+                break
+            assert reward == pytest.approx(paid)
+        else:
+            pytest.fail("the heuristic did not complete")
+    finally:
+        env.close()
+
+
+def test_explore_policy_switches_to_the_heuristic():
+    from vtdata.policies import ExplorePolicy
+
+    info = {"hole_pos": np.array([0.55, 0.0, 0.05]), "goal_pos": np.array([0.5, 0.0, 0.2])}
+    obs = {"proprio": np.r_[0.5, 0.0, 0.2, np.zeros(10)], "ft": np.zeros((32, 6))}
+    a, b = ExplorePolicy(0.01), ExplorePolicy(0.01)
+    a.reset(np.random.default_rng(3), info)
+    b.reset(np.random.default_rng(3), info)
+    assert a.switch_at == b.switch_at and 0 <= a.switch_at <= 80
+    acts = [a.act(obs, info) for _ in range(a.switch_at + 1)]
+    assert all(np.abs(x).max() <= 0.01 for x in acts)
+    # after the switch: the heuristic's approach, straight at the point above the (perceived) hole
+    last = acts[-1]
+    assert last[0] > 0 and abs(last[1]) < 0.005
+
+
+def test_privileged_hole_noise_is_constant_over_an_episode():
+    from vtrl.encoded_env import PrivilegedFeatures
+
+    obs = {"proprio": np.zeros(13), "ft": np.zeros((32, 6))}
+    info = {"peg_pos_in_hole": np.array([0.01, 0.02, 0.03]), "goal_pos": np.zeros(3)}
+    clean = PrivilegedFeatures()
+    noisy = PrivilegedFeatures(hole_noise_mm=5.0)
+    noisy.new_episode(np.random.default_rng(0))
+    first, again = noisy(obs, info), noisy(obs, info)
+    np.testing.assert_array_equal(first, again)
+    error = (first[:3] - clean(obs, info)[:3]) / 20.0  # the part's scale is x 20
+    expected = np.random.default_rng(0).normal(0.0, 0.005, 2)
+    np.testing.assert_allclose(error, [*expected, 0.0], atol=1e-6)
+    with pytest.raises(ValueError, match="hole_noise_mm"):
+        PrivilegedFeatures(hole_noise_mm=-1.0)
+
+
+def test_camera_off_cell_has_the_same_physics_and_no_images():
+    from vtdata.cell.env import PegInsertionEnv
+
+    on, off = PegInsertionEnv(peg="square", image_size=32), PegInsertionEnv(peg="square", image_size=32, camera=False)
+    try:
+        assert "rgb" not in off.observation_space.spaces and "depth" not in off.observation_space.spaces
+        a, _ = on.reset(seed=4)
+        b, _ = off.reset(seed=4)
+        assert set(b) == {"ft", "proprio"}
+        for _ in range(3):
+            a, *_ = on.step([0.0, 0.0, -0.005])
+            b, *_ = off.step([0.0, 0.0, -0.005])
+        np.testing.assert_array_equal(a["proprio"], b["proprio"])
+        np.testing.assert_array_equal(a["ft"], b["ft"])
+        with pytest.raises(ValueError, match="camera"):
+            PegInsertionEnv(camera="no")
+    finally:
+        on.close()
+        off.close()
+
+
+def test_box_range_option_hand_computed():
+    from vtrl.policy import PolicyConfig
+
+    assert PolicyConfig().placement_options() == {}
+    opts = PolicyConfig(box_range_mm=20).placement_options()
+    assert opts["box_x_range"] == pytest.approx((0.54, 0.58)) and opts["box_y_range"] == pytest.approx((-0.02, 0.02))
+    assert PolicyConfig(box_range_mm=0).placement_options()["box_x_range"] == pytest.approx((0.56, 0.56))
+    assert "box_range_mm" not in PolicyConfig().to_dict() and PolicyConfig(box_range_mm=0).to_dict()["box_range_mm"] == 0
+    with pytest.raises(ValueError, match="box_range_mm"):
+        PolicyConfig(box_range_mm=-5)
+
+
+def test_a_keypoint_option_on_paper_model_weights_is_named(tmp_path):
+    """A checkpoint whose config asks for keypoints (or CoordConv, or the hole head) but whose weights are the
+    paper model's: loading names the option instead of a bare state-dict error."""
+    import json
+
+    from safetensors.torch import save_file
+
+    from vtmodels.model import ModelConfig, MultimodalModel
+    from vtmodels.train import load_checkpoint, model_config_to_dict
+
+    paper = MultimodalModel(ModelConfig(image_size=32, z_dim=16))
+    save_file({k: v.contiguous() for k, v in paper.state_dict().items()}, str(tmp_path / "model.safetensors"))
+    for option, value in (("image_keypoints", 4), ("coord_channels", True), ("hole_weight", 1.0)):
+        config = model_config_to_dict(ModelConfig(image_size=32, z_dim=16, **{option: value}))
+        (tmp_path / "checkpoint.json").write_text(json.dumps({"model_config": config}))
+        with pytest.raises(ValueError, match=option):
+            load_checkpoint(tmp_path)
+    (tmp_path / "checkpoint.json").write_text(json.dumps({"model_config": model_config_to_dict(paper.config)}))
+    model, _ = load_checkpoint(tmp_path)  # the matching config loads
+    assert model.config.image_keypoints == 0
