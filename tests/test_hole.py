@@ -292,3 +292,31 @@ def test_a_keypoint_option_on_paper_model_weights_is_named(tmp_path):
     (tmp_path / "checkpoint.json").write_text(json.dumps({"model_config": model_config_to_dict(paper.config)}))
     model, _ = load_checkpoint(tmp_path)  # the matching config loads
     assert model.config.image_keypoints == 0
+
+
+def test_compare_groups_seeds_and_sweeps_by_hand():
+    """Three seeds of one arm give mean and sample spread; the privileged arms that vary the hole error form a
+    sweep (no option = 0 mm), the box-range arm stays out of it."""
+    from vtrl.experiments import _sweep, arm_groups
+
+    def arm(stage, seed, completed, rep="none (privileged state)", options=None, encoder_stage=None):
+        return {"stage": stage, "seed": seed, "representation": rep, "encoder_stage": encoder_stage, "peg": "square",
+                "options": options or {}, "budget": {"max_steps": 200, "envs": 2},
+                "eval": {"episodes": 50, "completion_rate": completed / 50, "completed": completed,
+                         "inserted": 50 - completed, "touched": 0, "failed": 0}}
+
+    arms = [arm("p0", 0, 45), arm("p1", 1, 48), arm("p2", 2, 42),
+            arm("n5", 0, 30, options={"hole_noise_mm": 5.0}), arm("r0", 0, 50, options={"box_range_mm": 0}),
+            arm("h0", 0, 10, rep="rgb+depth+ft+proprio (concat, z 128, + hole target)", encoder_stage="repr-hole")]
+    groups = arm_groups(arms)
+    assert [g["stages"] for g in groups] == [["p0", "p1", "p2"], ["n5"], ["r0"], ["h0"]]
+    g = groups[0]
+    assert g["completion_mean"] == pytest.approx(0.9)
+    assert g["completion_std"] == pytest.approx(np.std([0.9, 0.96, 0.84], ddof=1))
+    assert g["shares_mean"]["inserted"] == pytest.approx(0.1)
+    assert groups[1]["completion_std"] is None
+    noise = _sweep(groups, "hole_noise_mm")
+    assert list(noise) == ["none (privileged state)"]
+    assert [(v, round(m, 3)) for v, m, _ in noise["none (privileged state)"]] == [(0.0, 0.9), (5.0, 0.6)]
+    ranges = _sweep(groups, "box_range_mm")
+    assert [(v, m) for v, m, _ in ranges["none (privileged state)"]] == [(0.0, 1.0), (999.0, pytest.approx(0.9))]

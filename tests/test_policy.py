@@ -525,23 +525,6 @@ def test_the_end_to_end_baseline_trains_its_encoder_and_reloads_exactly(tmp_path
     env.close()
 
 
-def test_linear_probe_recovers_a_linear_target_and_nothing_from_noise():
-    from vtrl.experiments import linear_probe
-
-    rng = np.random.default_rng(0)
-    y = rng.uniform(-0.1, 0.1, (600, 3))
-    mix = rng.standard_normal((3, 16))
-    z = y @ mix * 40.0 + 5.0 + 0.001 * rng.standard_normal((600, 16))  # z holds y, scaled and offset
-    r2, mae, cut = linear_probe(z, y)
-    assert cut == 420 and np.all(r2 > 0.99) and np.all(mae < 0.002)
-    noise = rng.standard_normal((600, 16))  # z unrelated to y
-    r2, _, _ = linear_probe(noise, y)
-    assert np.all(r2 < 0.05)
-    # one axis present, the others absent
-    r2, _, _ = linear_probe(np.c_[y[:, :1] * 10, rng.standard_normal((600, 4))], y)
-    assert r2[0] > 0.99 and r2[1] < 0.05 and r2[2] < 0.05
-
-
 def test_a_privileged_state_without_the_hole_is_a_smaller_state_end_to_end(tmp_path):
     from vtrl.encoded_env import PrivilegedFeatures
 

@@ -19,9 +19,13 @@ Only finished stages are read (the newest manifest of each stage), and only the 
 last in the work directory (its run.json: e.g. `vt run robustness --workdir runs/ablation-modalities` reuses
 the ablation's stages, and a comparison after it shows the robustness spec's); nothing is recomputed, except
 with
-``probe=True``: then each arm's frozen representation is also probed (:func:`probe_representation`): how
-much of the peg tip's position relative to the hole - what a policy must know to find the hole - a
-linear map recovers from z.
+``probe=True``: then each arm's frozen representation that no probe stage of the run probed is probed
+(vtrl.probe: how much of the peg tip's position relative to the hole - what a policy must know to find the
+hole - linear and MLP maps recover from z on fresh placements).
+
+Arms that differ only in their policy seed are also summarized together (:func:`arm_groups`: mean and
+spread of the completion rate), and when the run varies the privileged state's hole position error or the
+box's placement range, completion against them is tabled and drawn (``sweeps.png``).
 """
 
 from __future__ import annotations
@@ -84,8 +88,37 @@ def _describe_encoder(encoder: dict) -> str:
     if encoder.get("kind") == "end-to-end":
         return f"end-to-end ({'+'.join(encoder.get('modalities') or [])}, trained with the policy)"
     cfg = encoder.get("model_config") or {}
-    touch = ", + touch target" if float(cfg.get("touch_weight") or 0) > 0 else ""
-    return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')}{touch})"
+    extra = "".join(text for key, text in (("touch_weight", ", + touch target"), ("hole_weight", ", + hole target"),
+                                           ("image_keypoints", ", + keypoints"), ("coord_channels", ", + coords"))
+                    if float(cfg.get(key) or 0) > 0)
+    return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')}{extra})"
+
+
+def _spec_stage_names(record: dict) -> set[str]:
+    """The stages of the spec that ran last (all of them, also after `vt run --only STAGE`, when the spec can
+    still be read; else the stages that run recorded)."""
+    ran = {s["stage"] for s in record.get("stages") or []}
+    if record.get("only") or record.get("from"):
+        from pipelines.run import find_spec, load_spec
+
+        try:
+            return {st.name for st in load_spec(find_spec(record.get("spec_path") or record["spec"])).stages}
+        except Exception:  # noqa: BLE001 - the spec moved or changed: the recorded stages
+            return ran
+    return ran
+
+
+def _probes(manifests: dict[str, dict]) -> dict[str, dict]:
+    """representation stage -> the result of its probe stage (vt probe), when the run has one."""
+    out = {}
+    for m in manifests.values():
+        stage = ((m.get("inputs") or {}).get("model") or {}).get("stage")
+        if m.get("kind") == "probe" and stage:
+            try:
+                out[stage] = json.loads(Path(m["output"]["path"]).read_text(encoding="utf-8"))
+            except (OSError, ValueError, KeyError):
+                continue
+    return out
 
 
 def collect_arms(run_dir: str | Path) -> dict[str, Any]:
@@ -94,7 +127,7 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
     manifests = _manifests(run_dir)
     record = run_dir / "run.json"
     if record.is_file():  # the stages of the spec that ran last here (two specs may share a work directory)
-        names = {s["stage"] for s in json.loads(record.read_text(encoding="utf-8")).get("stages") or []}
+        names = _spec_stage_names(json.loads(record.read_text(encoding="utf-8")))
         if names:
             manifests = {n: m for n, m in manifests.items() if n in names}
     policies = {n: m for n, m in manifests.items() if m.get("kind") == "train-policy"}
@@ -107,6 +140,7 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
             evals.setdefault(policy_stage, []).append(m)
     repr_evals = {m["inputs"]["model"]["stage"]: m for m in manifests.values()
                   if m.get("kind") == "eval-repr" and (m.get("inputs") or {}).get("model", {}).get("stage")}
+    probes = _probes(manifests)
     arms = []
     for name, m in sorted(policies.items(), key=lambda kv: kv[1]["started"]):
         policy_dir = Path(m["output"]["path"])
@@ -143,6 +177,10 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
         rv = repr_evals.get(model_stage) if model_stage else None
         if rv is not None:
             arm["repr_eval"] = dict(rv.get("figures") or {})
+        if model_stage in probes:
+            arm["probe_stage"] = probes[model_stage]
+        pc = meta["policy_config"]
+        arm["options"] = {k: pc[k] for k in ("hole_noise_mm", "box_range_mm") if k in pc}
         arms.append(arm)
     run = {}
     if (run_dir / "run.json").is_file():
@@ -190,6 +228,60 @@ def _has_more_evaluations(data: dict[str, Any]) -> bool:
                for a in data["arms"] if a.get("evaluations"))
 
 
+def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
+    """Arms that differ only in their policy seed, together (same representation stage, options and budget):
+    each group's evaluated completion rates, their mean and spread (sample standard deviation), in the order
+    of the groups' first arm."""
+    groups: dict[tuple, dict] = {}
+    for a in arms:
+        b = a["budget"]
+        key = (a.get("encoder_stage") or a["representation"], json.dumps(a.get("options") or {}, sort_keys=True),
+               b["max_steps"], b["envs"], a["peg"])
+        g = groups.setdefault(key, {"arms": [], "representation": a["representation"],
+                                    "encoder_stage": a.get("encoder_stage"), "options": a.get("options") or {}})
+        g["arms"].append(a)
+    out = []
+    for g in groups.values():
+        evaluated = [a for a in g["arms"] if a.get("eval")]
+        rates = [float(a["eval"]["completion_rate"]) for a in evaluated]
+        shares = {k: [a["eval"][k] / max(a["eval"]["episodes"], 1) for a in evaluated] for k in ORDER}
+        out.append({"stages": [a["stage"] for a in g["arms"]], "seeds": [a["seed"] for a in evaluated],
+                    "representation": g["representation"], "encoder_stage": g["encoder_stage"],
+                    "options": g["options"], "episodes": [a["eval"]["episodes"] for a in evaluated],
+                    "completion_rates": rates,
+                    "completion_mean": float(np.mean(rates)) if rates else None,
+                    "completion_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
+                    "shares_mean": {k: float(np.mean(v)) for k, v in shares.items()} if rates else None,
+                    "probe": (g["arms"][0].get("probe_stage") or None)})
+    return out
+
+
+def _options_text(options: dict) -> str:
+    parts = []
+    if options.get("hole_noise_mm"):
+        parts.append(f"hole position error {options['hole_noise_mm']:g} mm")
+    if "box_range_mm" in options:
+        r = options["box_range_mm"]
+        parts.append("fixed box" if r == 0 else f"box within +-{r:g} mm")
+    return ", ".join(parts) or "default placements (120 x 240 mm)"
+
+
+def _sweep(groups: list[dict], key: str) -> dict[str, list[tuple[float, float, float | None]]]:
+    """representation -> [(option value, mean completion, spread)] for the groups that vary `key` (the groups
+    without the option give the cell's default: box range 'default' = 999, hole noise 0)."""
+    varied = {g["representation"] for g in groups if key in g["options"]}
+    out: dict[str, list] = {}
+    for g in groups:
+        if g["representation"] not in varied or g["completion_mean"] is None:
+            continue
+        other = "box_range_mm" if key == "hole_noise_mm" else "hole_noise_mm"
+        if other in g["options"]:
+            continue
+        value = g["options"].get(key, 0.0 if key == "hole_noise_mm" else 999.0)
+        out.setdefault(g["representation"], []).append((float(value), g["completion_mean"], g["completion_std"]))
+    return {k: sorted(v) for k, v in out.items()}
+
+
 def _pct(x) -> str:
     return "-" if x is None else f"{100 * x:.0f} %"
 
@@ -205,8 +297,8 @@ def render_markdown(data: dict[str, Any]) -> str:
              f"From `vt compare {data['run_dir']}` (the run's own records; nothing recomputed). Each row is a "
              f"TRPO policy trained with the same budget; the evaluation runs the deterministic policy on the "
              f"same episodes for every arm.", "",
-             "| arm | representation | held-out contact acc. / alignment acc. / flow EPE vs zero | linear probe "
-             "R^2 of tip-in-hole x / y / z | TRPO budget | training reward % (last 50 ep.) | eval: completed | "
+             "| arm | representation | held-out contact acc. / alignment acc. / flow EPE vs zero | probe (MLP) "
+             "R^2 of tip-in-hole x / y / z, horizontal error | TRPO budget | training reward % (last 50 ep.) | eval: completed | "
              "inserted | touched | failed | eval reward % |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for a in arms:
@@ -224,16 +316,51 @@ def render_markdown(data: dict[str, Any]) -> str:
                    f"{ev['reward_percent_mean']:.1f}"
         else:
             tail = "not evaluated | - | - | - | -"
-        pr = a.get("probe")
-        probe_text = " / ".join(f"{v:.2f}" for v in pr["r2"]) if pr else "-"
+        pr = a.get("probe_stage")
+        probe_text = (" / ".join(f"{pr['mlp']['r2'][ax]:.2f}" for ax in ("x", "y", "z"))
+                      + f", {pr['mlp']['xy_error_mm']:.1f} mm") if pr and "mlp" in pr else "-"
         lines.append(f"| {a['stage']} | {a['representation']} | {held} | {probe_text} | {budget} | "
                      f"{_num(a['train_last50_reward_percent'])} | {tail} |")
-    if any(a.get("probe") for a in arms):
-        p = next(a["probe"] for a in arms if a.get("probe"))
-        lines += ["", f"Linear probe: ridge regression from z to the peg tip's position in the hole frame over "
-                      f"{p['episodes']} fresh episodes (half random, half heuristic, seed {p['seed']}), fitted on "
-                      f"the first {p['fit_frames']} of {p['frames']} frames, R^2 on the rest (<= 0: nothing "
-                      f"beyond the mean). A policy that must find the hole needs x and y."]
+    if any(a.get("probe_stage") for a in arms):
+        p = next(a["probe_stage"] for a in arms if a.get("probe_stage"))
+        lines += ["", f"Probe (vt probe): linear (ridge) and MLP maps from z to the peg tip's position in the hole "
+                      f"frame, fitted on {p['fit_episodes']} fresh episodes (placements; half random, half "
+                      f"heuristic, at most {p.get('steps')} steps, seed {p.get('seed')}) and scored on the "
+                      f"{p['scored_episodes']} others (R^2 <= 0: nothing beyond the mean). A policy that must "
+                      f"find the hole needs x and y."]
+    groups = data.get("groups") or arm_groups(arms)
+    if any(len(g["seeds"]) > 1 for g in groups) or any(g.get("probe") for g in groups):
+        lines += ["", "## Over policy seeds, with the probe", "",
+                  "Arms that differ only in the policy seed, together: the deterministic evaluation's completion "
+                  "rate per seed, mean and spread (sample standard deviation); the representation's probe (vt "
+                  "probe: fresh placements, scored on placements its fit never saw): the horizontal error of "
+                  "the tip's position relative to the hole, linear / MLP, next to predicting the mean.", "",
+                  "| representation | options | seeds | completed per seed | mean +- spread | inserted / touched / "
+                  "failed (mean share) | probe horizontal error, linear / MLP (mean) | probe R^2 x / y / z (MLP) |",
+                  "|---|---|---|---|---|---|---|---|"]
+        for g in groups:
+            pr = g.get("probe")
+            probe_err = (f"{pr['linear']['xy_error_mm']:.1f} / {pr['mlp']['xy_error_mm']:.1f} mm "
+                         f"({pr['linear']['xy_baseline_mm']:.1f})") if pr and "mlp" in pr else "-"
+            probe_r2 = " / ".join(f"{pr['mlp']['r2'][ax]:.2f}" for ax in ("x", "y", "z")) if pr and "mlp" in pr \
+                else "-"
+            sh = g.get("shares_mean") or {}
+            spread = "" if g["completion_std"] is None else f" +- {100 * g['completion_std']:.0f}"
+            lines.append(f"| {g['representation']} | {_options_text(g['options'])} | "
+                         f"{', '.join(map(str, g['seeds'])) or '-'} | "
+                         f"{', '.join(_pct(r) for r in g['completion_rates']) or '-'} | "
+                         f"{_pct(g['completion_mean'])}{spread} | "
+                         + (" / ".join(_pct(sh.get(k)) for k in ORDER[1:]) if sh else "-")
+                         + f" | {probe_err} | {probe_r2} |")
+    for key, title in (("hole_noise_mm", "hole position error (mm, per axis)"),
+                       ("box_range_mm", "box placement range (+- mm; 999: the default 120 x 240 mm)")):
+        sweep = _sweep(groups, key)
+        if sweep:
+            lines += ["", f"Completion against the {title}: "
+                      + "; ".join(f"{rep}: " + ", ".join(f"{v:g} -> {_pct(m)}" for v, m, _ in pts)
+                                  for rep, pts in sweep.items()) + "."]
+    if any(_sweep(groups, k) for k in ("hole_noise_mm", "box_range_mm")):
+        lines += ["", "![completion against the placement range and the hole position error](sweeps.png)"]
     if _has_more_evaluations(data):
         lines += ["", "## Every evaluation", "",
                   "Each policy's evaluation stages, per peg: unseen pegs (transfer) and perturbations (robustness); "
@@ -286,6 +413,28 @@ def plot(data: dict[str, Any], out: Path) -> None:
     buf = _png(fig)
     atomic_write(out / "training_curves.png", buf)
 
+    groups = data.get("groups") or arm_groups(arms)
+    sweeps = {k: _sweep(groups, k) for k in ("box_range_mm", "hole_noise_mm")}
+    if any(sweeps.values()):
+        fig = Figure(figsize=(10, 3.8), dpi=120)
+        FigureCanvasAgg(fig)
+        for i, (key, label) in enumerate((("box_range_mm", "box placement range, +- mm (the default: 60 x 120)"),
+                                          ("hole_noise_mm", "error in the hole's position, mm per axis"))):
+            ax = fig.add_subplot(1, 2, i + 1)
+            for rep, pts in sweeps[key].items():
+                xs = [60.0 if v == 999.0 else v for v, _, _ in pts]  # the default range drawn at its x half-width
+                ys = [100 * m for _, m, _ in pts]
+                err = [0.0 if e is None else 100 * e for _, _, e in pts]
+                ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=rep)
+            ax.set_xlabel(label, fontsize=8)
+            ax.set_ylabel("completed, % of eval episodes")
+            ax.set_ylim(-2, 102)
+            ax.grid(alpha=0.3)
+            if sweeps[key]:
+                ax.legend(fontsize=7)
+        fig.tight_layout()
+        atomic_write(out / "sweeps.png", _png(fig))
+
     shown = [a for a in arms if a.get("eval")]
     atomic_write(out / "outcomes.png", _outcome_bars([a["stage"] for a in shown], [a["eval"] for a in shown]))
     if _has_more_evaluations(data):
@@ -325,74 +474,24 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def probe_representation(encoder_dir: str | Path, *, episodes: int = 24, seed: int = 99, peg: str = "square",
-                         max_steps: int = 150, ridge: float = 1.0, tactile_size=None) -> dict[str, Any]:
-    """Linear probe: ridge regression from z to the peg tip's position in the hole frame (m).
-
-    `episodes` episodes in the cell (even: random policy, odd: heuristic; seeds from ``episode_seeds(seed,
-    k)``), z standardized with the first 70 % of the frames, fitted on them, scored on the last 30 %
-    (later episodes): R^2 and mean absolute error (mm) per axis. R^2 <= 0 means z says nothing about that
-    axis beyond its mean.
-    """
-    import torch
-
-    from vtdata.cell.env import PegInsertionEnv
-    from vtdata.policies import make_policy
-    from vtdata.seeding import episode_seeds
-
-    from .encoded_env import EncoderFeatures
-
-    torch.set_num_threads(1)
-    features = EncoderFeatures(encoder_dir)
-    features.normalization = None
-    options = {"peg": peg, "image_size": features.config.image_size, "max_steps": max_steps}
-    size = (features.encoder.metadata or {}).get("tactile_size")
-    if "tactile" in features.modalities:
-        options.update(tactile=True, tactile_size=tuple(size or tactile_size or (16, 16)))
-    env = PegInsertionEnv(**options)
-    zs, targets = [], []
-    try:
-        for k in range(episodes):
-            env_seed, rng = episode_seeds(seed, k)
-            obs, info = env.reset(seed=env_seed)
-            policy = make_policy("heuristic" if k % 2 else "random", env.config.max_displacement)
-            policy.reset(rng, info)
-            done = False
-            while not done:
-                zs.append(features(obs))
-                targets.append(np.asarray(info["peg_pos_in_hole"], np.float64))
-                obs, _r, terminated, truncated, info = env.step(policy.act(obs, info))
-                done = terminated or truncated
-    finally:
-        env.close()
-    z, y = np.asarray(zs, np.float64), np.asarray(targets)
-    r2, mae, cut = linear_probe(z, y, ridge)
-    return {"r2": [round(float(v), 3) for v in r2], "mae_mm": [round(float(v), 1) for v in 1e3 * mae],
-            "frames": int(len(z)), "fit_frames": cut, "episodes": episodes, "seed": seed}
-
-
-def linear_probe(z: np.ndarray, y: np.ndarray, ridge: float = 1.0, fit_share: float = 0.7):
-    """(R^2 per target column, mean absolute error per column, rows fitted) of a ridge regression from z to
-    y fitted on the first fit_share of the rows (z standardized with their statistics), scored on the rest."""
-    z, y = np.asarray(z, np.float64), np.asarray(y, np.float64)
-    cut = int(fit_share * len(z))
-    mean, std = z[:cut].mean(0), z[:cut].std(0) + 1e-6
-    a = np.c_[(z - mean) / std, np.ones(len(z))]
-    w = np.linalg.solve(a[:cut].T @ a[:cut] + ridge * np.eye(a.shape[1]), a[:cut].T @ y[:cut])
-    pred, truth = a[cut:] @ w, y[cut:]
-    r2 = 1.0 - ((pred - truth) ** 2).sum(0) / ((truth - truth.mean(0)) ** 2).sum(0)
-    return r2, np.abs(pred - truth).mean(0), cut
-
-
 def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> dict[str, Any]:
     """Write comparison.md / .json and the two plots for the run into out_dir; return the numbers.
-    probe=True adds :func:`probe_representation` of every arm's frozen encoder (about 20 s each)."""
+    probe=True probes every arm's frozen encoder that no probe stage of the run probed (vtrl.probe, about a
+    minute each)."""
     data = collect_arms(run_dir)
     if probe:
+        from .probe import probe_encoder
+
+        done: dict[str, dict] = {}
         for arm in data["arms"]:
             encoder_copy = Path(arm["policy_dir"]) / "encoder"  # the policy's copy of its frozen encoder
-            if (encoder_copy / "checkpoint.json").is_file():
-                arm["probe"] = probe_representation(encoder_copy, peg=arm["peg"])
+            if arm.get("probe_stage") or not (encoder_copy / "checkpoint.json").is_file():
+                continue
+            key = arm.get("encoder_weights_sha256") or str(encoder_copy)
+            if key not in done:
+                done[key] = probe_encoder(encoder_copy, peg=arm["peg"])
+            arm["probe_stage"] = done[key]
+    data["groups"] = arm_groups(data["arms"])
     out = Path(out_dir).expanduser()
     out.mkdir(parents=True, exist_ok=True)
     plot(data, out)
@@ -400,5 +499,6 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> di
     atomic_write(out / "comparison.json", (json.dumps(slim, indent=2) + "\n").encode("utf-8"))
     atomic_write(out / "comparison.md", render_markdown(data).encode("utf-8"))
     slim["files"] = ["comparison.md", "comparison.json", "training_curves.png", "outcomes.png"] \
-        + (["evaluations.png"] if _has_more_evaluations(data) else [])
+        + (["evaluations.png"] if _has_more_evaluations(data) else []) \
+        + (["sweeps.png"] if (out / "sweeps.png").is_file() else [])
     return slim
