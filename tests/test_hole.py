@@ -320,3 +320,37 @@ def test_compare_groups_seeds_and_sweeps_by_hand():
     assert [(v, round(m, 3)) for v, m, _ in noise["none (privileged state)"]] == [(0.0, 0.9), (5.0, 0.6)]
     ranges = _sweep(groups, "box_range_mm")
     assert [(v, m) for v, m, _ in ranges["none (privileged state)"]] == [(0.0, 1.0), (999.0, pytest.approx(0.9))]
+
+
+def test_settled_collection_gives_every_completed_episode_its_hole_target(tmp_path):
+    """A heuristic collection that stops at completion has no frame at the floor in contact (the tip is within
+    the 2 mm tolerance when the cell ends the episode, before it touches the floor), so no hole target; with
+    settle_steps the episode goes on pressed on the floor, and the hindsight target is within the clearance
+    of the truth (the tip in the hole frame, stored beside it: -s - (0, 0, depth))."""
+    import pyarrow.parquet as pq
+
+    from vtdata.collect import CollectConfig, collect
+    from vtdata.labels import AlignmentParams
+    from vtdata.loader import TrainingSamples
+
+    base = dict(policy="heuristic", pegs=("square",), episodes=2, seed=3, max_steps=120, image_size=16,
+                alignment=AlignmentParams(seed=0))
+    collect(CollectConfig(**base), tmp_path / "plain", workers=1)
+    collect(CollectConfig(**base, settle_steps=3), tmp_path / "settled", workers=1)
+    plain = TrainingSamples(tmp_path / "plain")
+    assert all(plain._episode(e).has_hole.sum() == 0 for e in plain.episodes)
+    settled = TrainingSamples(tmp_path / "settled")
+    truth = {}
+    for f in sorted((tmp_path / "settled" / "data").rglob("*.parquet")):
+        t = pq.read_table(f, columns=["episode_index", "truth.peg_pos_in_hole"])
+        for e, v in zip(t.column("episode_index").to_pylist(), t.column("truth.peg_pos_in_hole").to_pylist()):
+            truth.setdefault(e, []).append(v)
+    for e in settled.episodes:
+        ep = settled._episode(e)
+        assert ep.has_hole.min() == 1.0
+        assert len(ep.has_hole) == len(plain._episode(e).has_hole) + 3  # 3 steps more than the plain episode
+        want = -np.asarray(truth[e]) - np.array([0.0, 0.0, 0.04])
+        assert np.abs(ep.hole_offset - want)[:, :2].max() < 0.0011  # the 1 mm of clearance on each side
+        assert np.abs(ep.hole_offset - want)[:, 2].max() < 0.0005
+    with pytest.raises(ValueError, match="settle_steps"):
+        CollectConfig(settle_steps=-1)
