@@ -23,10 +23,8 @@
 #
 # The paper's budget (a GPU workstation): 100k frames, 20 epochs, 1.2k episodes of 500 steps:
 #   vt run insertion --workdir runs/insertion-paper --set collect.episodes=1100 --set collect.max_steps=250 \
-#     --set repr-paper.epochs=20 --set repr-hole.epochs=20 --set repr-hole-kp.epochs=20 \
-#     --set repr-vision.epochs=20 --set repr-haptic.epochs=20 \
-#     --set repr-paper.device=cuda ... (each repr-*), and for each pol-*: --set pol-X.episodes=1200 \
-#     --set pol-X.max_steps=500
+#     --set 'repr-*.epochs=20' --set 'repr-*.runtime.device=cuda' \
+#     --set 'pol-*.episodes=1200' --set 'pol-*.max_steps=500'
 name: insertion
 description: >-
   Square peg, 2 mm clearance, the cell's default box range: the paper's representation against vt's hindsight

@@ -134,9 +134,20 @@ def parse_set(item: str) -> tuple[list[str], Any]:
 
 
 def _apply_set(raw_stages: list[dict], item: str) -> None:
+    """One --set: STAGE may be a shell-style pattern (`pol-*.episodes=1200`), which sets every matching stage."""
+    import fnmatch
+
     parts, value = parse_set(item)
     names = [s.get("name", s.get("kind")) for s in raw_stages]
     stage_name, path = parts[0], parts[1:]
+    if any(c in stage_name for c in "*?["):
+        matched = [n for n in names if isinstance(n, str) and fnmatch.fnmatchcase(n, stage_name)]
+        if not matched:
+            raise SpecError(f"--set {item!r}: the pattern {stage_name!r} matches no stage; the stages are: "
+                            f"{', '.join(map(str, names))}")
+        for name in matched:
+            _apply_set(raw_stages, f"{name}.{item.partition('.')[2]}")
+        return
     if stage_name not in names:
         raise SpecError(f"--set {item!r}: no stage {stage_name!r}{st._suggest(stage_name, names)}; "
                         f"the stages are: {', '.join(map(str, names))}")

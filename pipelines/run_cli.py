@@ -22,7 +22,8 @@ figures' PNGs) into the work directory.
 
 SPEC is a YAML file or the name of a shipped spec: quickstart, paper, ablation-modalities.
 --set STAGE.FIELD=VALUE changes a config field (VALUE is YAML: 3, 0.5, true, [square, round]);
-STAGE.runtime.FIELD a runtime option (workers, device: not fingerprinted), STAGE.inputs.SLOT an input.
+STAGE.runtime.FIELD a runtime option (workers, device: not fingerprinted), STAGE.inputs.SLOT an input;
+STAGE may be a pattern ('pol-*.episodes=1200' sets every stage whose name matches).
 
 examples:
   vt run pipelines/quickstart.yaml

@@ -66,6 +66,7 @@ def actions(spec, workdir, **kw) -> dict[str, str]:
     (lambda s: None, ("collect.runtime.worker=2",), "collect.runtime.worker: unknown field of CollectRuntime"),
     (lambda s: None, ("trainrepr.epochs=2",), "no stage 'trainrepr' (did you mean 'train-repr'?)"),
     (lambda s: None, ("collect.seed",), "expected STAGE.FIELD=VALUE"),
+    (lambda s: None, ("pol-*.episodes=3",), "the pattern 'pol-*' matches no stage"),
     (lambda s: s["stages"][5].update(inputs={"model": "collect"}), (),
      "eval-repr.inputs.model: stage 'collect' makes a dataset, eval-repr needs a model"),
     (lambda s: s["stages"][5].update(inputs={"modle": "train-repr"}), (), "eval-repr.inputs.modle: eval-repr has no input"),
@@ -81,6 +82,16 @@ def test_spec_errors_name_the_field(edit, overrides, expected):
     with pytest.raises(SpecError) as info:
         spec_from_dict(data, path="tiny.yaml", overrides=overrides)
     assert expected in str(info.value)
+
+
+def test_a_set_pattern_sets_every_matching_stage():
+    """`--set 'train-*.FIELD=V'` sets the field of each stage whose name matches (the paper's budget is one
+    short list of overrides for a spec with many policy arms); the others keep theirs."""
+    spec = tiny("train-*.seed=7", "*-repr.batch_size=12")
+    by = {st.name: st for st in spec.stages}
+    assert by["train-repr"].config.seed == 7 and by["train-policy"].config.seed == 7
+    assert by["train-repr"].config.batch_size == 12 and by["eval-repr"].config.batch_size == 12
+    assert by["collect"].config.seed == 0 and by["train-policy"].config.batch_size == 8
 
 
 def test_a_stage_whose_code_is_missing_is_refused_only_when_used(monkeypatch):
