@@ -128,6 +128,14 @@ stages:
   - {name: eval-vision-s0, kind: eval, inputs: {policy: pol-vision-s0}, config: *eval, runtime: *workers}
   - {name: eval-haptic-s0, kind: eval, inputs: {policy: pol-haptic-s0}, config: *eval, runtime: *workers}
 
+  # --- the policy sees the raw proprioception beside z (z carries the tip's position to about 1.6 mm)
+  - {name: pol-hole-prop-s0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, with_proprio: true}}
+  - {name: pol-hole-prop-range0, kind: train-policy, inputs: {model: repr-hole},
+     config: {<<: *policy, with_proprio: true, box_range_mm: 0}}
+  - {name: eval-hole-prop-s0, kind: eval, inputs: {policy: pol-hole-prop-s0}, config: *eval, runtime: *workers}
+  - {name: eval-hole-prop-range0, kind: eval, inputs: {policy: pol-hole-prop-range0}, config: *eval,
+     runtime: *workers}
+
   # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)
   - {name: pol-priv-noise2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 2.0}}
   - {name: pol-priv-noise5, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 5.0}}

@@ -544,3 +544,29 @@ def test_a_privileged_state_without_the_hole_is_a_smaller_state_end_to_end(tmp_p
     assert loaded.features.dim == 22 and loaded.config.privileged_without == ("peg_in_hole",)
     with pytest.raises(ValueError, match="applies to --encoder none"):
         train_policy("end-to-end", tmp_path / "x", _tiny(privileged_without=("peg_in_hole",)), progress=False)
+
+
+def test_with_proprio_puts_the_raw_proprioception_beside_z(encoder_dir, tmp_path):
+    """--with-proprio: the policy's features are z followed by the cell's 13 proprio values, standardized
+    together with the stored statistics; the loaded policy rebuilds the same features."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import EncoderFeatures
+
+    result = train_policy(encoder_dir, tmp_path / "p", _tiny(episodes=1, with_proprio=True, eval_episodes=0),
+                          progress=False)
+    meta = read_policy_metadata(tmp_path / "p")
+    assert meta["policy_config"]["with_proprio"] is True and result["updates"] >= 1
+    loaded = load_policy(tmp_path / "p")
+    plain = EncoderFeatures(encoder_dir)
+    assert loaded.features.dim == plain.dim + 13 == loaded.policy.observation_space.shape[0]
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        x = loaded.features(obs)
+        mean, std = loaded.features.normalization
+        raw = np.r_[plain(obs), obs["proprio"]]
+        np.testing.assert_allclose(x, np.clip((raw - mean) / std, -10, 10), rtol=1e-5, atol=1e-5)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="with_proprio"):
+        train_policy(None, tmp_path / "q", _tiny(with_proprio=True), progress=False)

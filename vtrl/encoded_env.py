@@ -125,6 +125,7 @@ def as_encoder_batches(observations: list[dict], modalities) -> dict:
 
 
 NORMALIZATION_FILE = "z_normalization.json"
+PROPRIO_SIZE = 13  # the cell's proprio observation (vtdata.cell.env.PROPRIO_DIM)
 Z_CLIP = 10.0
 
 
@@ -149,13 +150,19 @@ class EncoderFeatures:
     so the policy's Tanh MLP sees inputs of unit scale (raw z of a trained encoder has per-dimension means
     up to about 10 and spreads of 0.2-3.5). When `encoder` is a directory holding ``z_normalization.json``
     (a policy's encoder copy), that file is used unless `normalization` is given.
+
+    `proprio` (vt's option, off by default): the features are z followed by the raw proprioception (13: the
+    tip's position, velocity, orientation and angular velocity, the robot's own kinematics), standardized
+    together. z carries the tip's position only to about 1.6 mm (the probe's R^2 0.999 of the height over a
+    100 mm range), coarser than the hole's 1 mm clearance.
     """
 
     kind = "encoder"
 
-    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None):
+    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False):
         from vtmodels.train import FrozenEncoder
 
+        self.proprio = bool(proprio)
         if isinstance(encoder, (str, os.PathLike)):
             if normalization is None:
                 normalization = read_normalization(encoder)
@@ -167,7 +174,8 @@ class EncoderFeatures:
             p.requires_grad_(False)
         self.config = encoder.config
         self.modalities = tuple(encoder.config.modalities)
-        self.dim = int(encoder.z_dim)
+        self.z_dim = int(encoder.z_dim)
+        self.dim = self.z_dim + (PROPRIO_SIZE if self.proprio else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
         if normalization is not None:
@@ -184,6 +192,9 @@ class EncoderFeatures:
     def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
         size = (self.encoder.metadata or {}).get("tactile_size")
         check_encoder_for_space(self.config, space, where, tuple(size) if size else None)
+        if self.proprio and (not isinstance(space, gym.spaces.Dict) or "proprio" not in space.spaces):
+            raise EncoderMismatchError(f"the policy's features take the raw proprioception beside z but {where} has "
+                                       f"no proprio observation")
 
     def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
         return self.batch([obs])[0]
@@ -195,14 +206,19 @@ class EncoderFeatures:
         with torch.no_grad():
             z = self.encoder(as_encoder_batches(observations, self.modalities))
         z = z.detach().cpu().numpy().astype(np.float32, copy=False)
+        if self.proprio:
+            z = np.concatenate([z, np.stack([np.asarray(o["proprio"], np.float32) for o in observations])], axis=1)
         if self.normalization is not None:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.dim,
-                "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
+        out = {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.z_dim,
+               "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
+        if self.proprio:
+            out["proprio"] = True
+        return out
 
 
 class PrivilegedFeatures:
@@ -317,16 +333,19 @@ class PrivilegedState(gym.Wrapper):
         return self.features(obs, info), reward, terminated, truncated, info
 
 
-def make_features(encoder, device: str = "cpu"):
-    """EncoderFeatures for a checkpoint directory / FrozenEncoder, PrivilegedFeatures for None / "none"; an
-    existing feature map (including vtrl.end_to_end.RawFeatures) as it is."""
+def make_features(encoder, device: str = "cpu", proprio: bool = False):
+    """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
+    `proprio`), PrivilegedFeatures for None / "none"; an existing feature map (including
+    vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio) pair names both (subprocess workers)."""
     from .end_to_end import RawFeatures
 
     if encoder is None or (isinstance(encoder, str) and encoder == "none"):
         return PrivilegedFeatures()
     if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures, RawFeatures)):
         return encoder
-    return EncoderFeatures(encoder, device)
+    if isinstance(encoder, tuple):
+        encoder, proprio = encoder
+    return EncoderFeatures(encoder, device, proprio=proprio)
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

@@ -17,7 +17,8 @@ Two probes, each fitted on standardized z (the fit episodes' statistics):
 
 Each gives, on the scored episodes, R^2 per axis (x, y, z of the hole frame; <= 0: nothing beyond the
 mean), the mean absolute error per axis (mm) and the mean horizontal error ||(dx, dy)|| (mm), next to
-the horizontal error of predicting the fit episodes' mean. The horizontal error is what a policy must
+the horizontal error of predicting the fit episodes' mean, and the horizontal error near the hole (the tip
+within 20 mm of its axis, at most 20 mm above the mouth). The horizontal error is what a policy must
 close with haptic search: compare it with the tolerance measured with the privileged policy and a noisy
 hole position (PolicyConfig.hole_noise_mm, results/hole/README.md).
 """
@@ -96,16 +97,24 @@ def fit_mlp(x: np.ndarray, y: np.ndarray, groups: np.ndarray, *, seed: int = 0, 
     return predict
 
 
+NEAR_M = 0.02  # "near the hole": the tip within 20 mm of the hole's axis and at most 20 mm above its mouth
+
+
 def scores(pred: np.ndarray, truth: np.ndarray, baseline: np.ndarray) -> dict[str, Any]:
     """R^2 and mean absolute error (mm) per axis, mean horizontal error (mm), and the horizontal error of
-    `baseline` (a constant prediction)."""
+    `baseline` (a constant prediction); the same horizontal error over the frames near the hole (NEAR_M),
+    where the policy's last millimetres are decided (None without such frames)."""
     pred, truth = np.asarray(pred, np.float64), np.asarray(truth, np.float64)
     ss = ((truth - truth.mean(0)) ** 2).sum(0)
     r2 = 1.0 - ((pred - truth) ** 2).sum(0) / np.where(ss > 0, ss, np.nan)
+    xy = np.linalg.norm((pred - truth)[:, :2], axis=1)
+    near = (np.linalg.norm(truth[:, :2], axis=1) <= NEAR_M) & (truth[:, 2] <= NEAR_M)
     return {"r2": {a: round(float(v), 3) for a, v in zip(AXES, r2)},
             "mae_mm": {a: round(float(v), 2) for a, v in zip(AXES, 1e3 * np.abs(pred - truth).mean(0))},
-            "xy_error_mm": round(float(1e3 * np.linalg.norm((pred - truth)[:, :2], axis=1).mean()), 2),
-            "xy_baseline_mm": round(float(1e3 * np.linalg.norm((baseline - truth)[:, :2], axis=1).mean()), 2)}
+            "xy_error_mm": round(float(1e3 * xy.mean()), 2),
+            "xy_baseline_mm": round(float(1e3 * np.linalg.norm((baseline - truth)[:, :2], axis=1).mean()), 2),
+            "near_frames": int(near.sum()),
+            "near_xy_error_mm": round(float(1e3 * xy[near].mean()), 2) if near.any() else None}
 
 
 def probe_features(z: np.ndarray, target: np.ndarray, episode: np.ndarray, *, fit_share: float = 0.7,
@@ -197,5 +206,7 @@ def format_probe(result: dict[str, Any]) -> str:
             s = result[name]
             lines.append(f"  {name:<6} R2 x/y/z {s['r2']['x']:.2f} / {s['r2']['y']:.2f} / {s['r2']['z']:.2f}   "
                          f"error x/y/z {s['mae_mm']['x']:.1f} / {s['mae_mm']['y']:.1f} / {s['mae_mm']['z']:.1f} mm   "
-                         f"horizontal {s['xy_error_mm']:.1f} mm (the mean: {s['xy_baseline_mm']:.1f})")
+                         f"horizontal {s['xy_error_mm']:.1f} mm (the mean: {s['xy_baseline_mm']:.1f}; near the hole "
+                         + (f"{s['near_xy_error_mm']:.1f} mm" if s.get("near_xy_error_mm") is not None else "-")
+                         + ")")
     return "\n".join(lines)
