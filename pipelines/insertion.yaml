@@ -12,7 +12,9 @@
 #     baseline row (repr-paper);
 #   * the encoder: spatial-softmax keypoints in the image encoders (model.image_keypoints);
 #   * RL: the completion credit (PolicyConfig.completion_credit) and the insertion reward's 2 mm depth
-#     (RewardParams.insert_depth), without which the best policy stops short of the bottom or on the box top.
+#     (RewardParams.insert_depth), without which the best policy stops short of the bottom or on the box top;
+#     the policy's inputs (with_proprio: the raw proprioception beside z) and potential-based shaping towards
+#     the hole's bottom (shaping), each its own row.
 # The leading indicator (probe-*) runs before any RL: fresh placements, linear and MLP probes of the tip's
 # position relative to the hole. Every policy is evaluated deterministically on the same 50 episodes of seed
 # 1000, placements no collection or training episode used (they use seeds 0-2).
@@ -134,6 +136,19 @@ stages:
      config: {<<: *policy, with_proprio: true, box_range_mm: 0}}
   - {name: eval-hole-prop-s0, kind: eval, inputs: {policy: pol-hole-prop-s0}, config: *eval, runtime: *workers}
   - {name: eval-hole-prop-range0, kind: eval, inputs: {policy: pol-hole-prop-range0}, config: *eval,
+     runtime: *workers}
+
+  # --- potential-based shaping towards the hole's bottom (learning only): the staged reward pays alignment the
+  # same at any height, and the fixed-box policy on z hovers aligned 50 mm above the hole
+  - {name: pol-hole-shape-range0, kind: train-policy, inputs: {model: repr-hole},
+     config: {<<: *policy, shaping: 20.0, box_range_mm: 0}}
+  - {name: pol-hole-shape-s0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, shaping: 20.0}}
+  - {name: pol-priv-noise5-shape, kind: train-policy, inputs: {model: none},
+     config: {<<: *policy, hole_noise_mm: 5.0, shaping: 20.0}}
+  - {name: eval-hole-shape-range0, kind: eval, inputs: {policy: pol-hole-shape-range0}, config: *eval,
+     runtime: *workers}
+  - {name: eval-hole-shape-s0, kind: eval, inputs: {policy: pol-hole-shape-s0}, config: *eval, runtime: *workers}
+  - {name: eval-priv-noise5-shape, kind: eval, inputs: {policy: pol-priv-noise5-shape}, config: *eval,
      runtime: *workers}
 
   # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)

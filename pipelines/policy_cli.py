@@ -68,7 +68,7 @@ def cmd_train_policy(args) -> dict[str, Any]:
         batch_size=args.batch_size, target_kl=args.target_kl, learning_rate=args.critic_lr,
         log_std_init=args.log_std_init, reward_scale=args.reward_scale, z_norm_steps=args.z_norm_steps,
         completion_credit=args.completion_credit, hole_noise_mm=args.hole_noise_mm, box_range_mm=args.box_range_mm,
-        with_proprio=args.with_proprio,
+        with_proprio=args.with_proprio, shaping=args.shaping,
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
@@ -191,6 +191,9 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="with --encoder none: leave these parts of the privileged state out (a control; e.g. "
                         "peg_in_hole: everything but where the hole is); parts: "
                         + ", ".join(name for name, _, _ in PRIVILEGED_LAYOUT))
+    p.add_argument("--shaping", type=number, default=0.0, metavar="K",
+                   help="potential-based shaping for learning: each step adds gamma Phi(s') - Phi(s), Phi = -K x the "
+                        "tip's distance in m to the hole's bottom (the optimal policy is unchanged; default: 0)")
     p.add_argument("--with-proprio", action="store_true",
                    help="with a frozen encoder: the policy sees z and the raw proprioception (the tip's exact pose and "
                         "velocity) beside it")

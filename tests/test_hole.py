@@ -354,3 +354,37 @@ def test_settled_collection_gives_every_completed_episode_its_hole_target(tmp_pa
         assert np.abs(ep.hole_offset - want)[:, 2].max() < 0.0005
     with pytest.raises(ValueError, match="settle_steps"):
         CollectConfig(settle_steps=-1)
+
+
+def test_potential_shaping_hand_computed():
+    """Phi(s) = -k ||s - (0, 0, -h)||: a step from 50 mm above the mouth (on the axis, 90 mm from the bottom
+    of the 40 mm hole) to 40 mm above adds gamma (-k 0.080) - (-k 0.090); a terminal step adds -Phi(s)."""
+    from vtrl.policy import PotentialShaping
+
+    class Cell:
+        class config:
+            hole_depth = 0.04
+
+    class Env:
+        unwrapped = Cell()
+
+    w = PotentialShaping.__new__(PotentialShaping)
+    w.env, w.k, w.gamma = Env(), 10.0, 0.99
+    assert w.potential({"peg_pos_in_hole": [0.0, 0.0, 0.05]}) == pytest.approx(-0.9)
+    assert w.potential({"peg_pos_in_hole": [0.003, 0.004, -0.04]}) == pytest.approx(-0.05)
+    w._phi = -0.9
+
+    class Inner:
+        unwrapped = Cell()
+
+        def __init__(self, info, terminated):
+            self.result = ({}, 1.0, terminated, False, info)
+
+        def step(self, action):
+            return self.result
+
+    w.env = Inner({"peg_pos_in_hole": [0.0, 0.0, 0.04]}, False)
+    reward = w.step(None)[1]
+    assert reward == pytest.approx(1.0 + 0.99 * -0.8 + 0.9)
+    w.env = Inner({"peg_pos_in_hole": [0.0, 0.0, -0.039]}, True)
+    assert w.step(None)[1] == pytest.approx(1.0 + 0.0 + 0.8)

@@ -147,6 +147,7 @@ class PolicyConfig:
     log_std_init: float = -0.5
     reward_scale: float = 0.1
     completion_credit: bool = True  # pay, on completing, the discounted reward of staying at the bottom
+    shaping: float = 0.0  # potential-based shaping: -shaping x the tip's distance (m) to the hole's bottom
     z_norm_steps: int = 1000
     privileged_without: tuple[str, ...] = ()  # --encoder none: parts of the privileged state left out
     hole_noise_mm: float = 0.0  # --encoder none: per-episode error in the hole's position (std per axis, mm)
@@ -192,6 +193,7 @@ class PolicyConfig:
         _number("learning_rate", self.learning_rate, 0.0, 1.0, strict_low=True)
         _number("log_std_init", self.log_std_init, -10.0, 2.0)
         _number("reward_scale", self.reward_scale, 0.0, 1e3, strict_low=True)
+        _number("shaping", self.shaping, 0.0, 1e3)
         _number("clearance_mm", self.clearance_mm, 0.0, 20.0, strict_low=True)
         if not isinstance(self.device, str) or not self.device:
             raise ValueError(f"device must be a torch device name, got {self.device!r}")
@@ -243,6 +245,8 @@ class PolicyConfig:
             d.pop("box_range_mm")
         if not d["with_proprio"]:
             d.pop("with_proprio")
+        if not d["shaping"]:
+            d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
             d.pop("vec_env")
         return d
@@ -478,6 +482,36 @@ class CompletionCredit(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class PotentialShaping(gym.Wrapper):
+    """Potential-based reward shaping (Ng et al. 1999), learning only: Phi(s) = -k ||s - (0, 0, -h_d)||, the
+    tip's distance (m) to the hole's bottom times k, and each step adds gamma Phi(s') - Phi(s) (Phi = 0 at a
+    terminal state, so the optimal policy is the cell reward's). It gives a gradient where the staged reward
+    has none: from hovering aligned above the hole down to its mouth (alignment pays 2 - c_a |s_xy| at any
+    height), and across the box top towards the hole."""
+
+    def __init__(self, env: gym.Env, k: float, gamma: float):
+        super().__init__(env)
+        self.k, self.gamma = float(k), float(gamma)
+        self._phi = 0.0
+
+    def potential(self, info: dict) -> float:
+        depth = self.env.unwrapped.config.hole_depth
+        s = np.asarray(info["peg_pos_in_hole"], np.float64)
+        return -self.k * float(np.linalg.norm(s - np.array([0.0, 0.0, -depth])))
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        self._phi = self.potential(info)
+        return obs, info
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        phi = 0.0 if terminated else self.potential(info)
+        reward = float(reward) + self.gamma * phi - self._phi
+        self._phi = phi
+        return obs, reward, terminated, truncated, info
+
+
 class ScaleReward(gym.RewardWrapper):
     def __init__(self, env: gym.Env, scale: float):
         super().__init__(env)
@@ -498,9 +532,10 @@ RAW_CELL = "raw"  # make_training_env's features for a cell whose observation th
 
 def make_training_env(options: dict[str, Any], features, seed: int, rank: int, envs: int, start: int = 0,
                       reward_scale: float = 1.0, threads: int | None = None,
-                      completion_gamma: float | None = None) -> gym.Env:
+                      completion_gamma: float | None = None, shaping: tuple[float, float] | None = None) -> gym.Env:
     """One training env: cell -> seeded resets -> features (z or privileged state) -> actions in [-1, 1]
-    -> completion credit (`completion_gamma`, see CompletionCredit; None: none) -> scaled reward.
+    -> completion credit (`completion_gamma`, see CompletionCredit; None: none) -> potential shaping
+    (`shaping`: (k, gamma), see PotentialShaping; None: none) -> scaled reward.
     `features`: an EncoderFeatures / PrivilegedFeatures, an encoder directory / None (built here: for
     subprocess workers), or RAW_CELL (the cell's own dict observation: an EncodedDummyVecEnv encodes it)."""
     if threads is not None:
@@ -515,6 +550,8 @@ def make_training_env(options: dict[str, Any], features, seed: int, rank: int, e
     env = gym.wrappers.RescaleAction(env, np.full(shape, -1.0, np.float32), np.full(shape, 1.0, np.float32))
     if completion_gamma is not None:
         env = CompletionCredit(env, completion_gamma)
+    if shaping is not None:
+        env = PotentialShaping(env, *shaping)
     if reward_scale != 1.0:
         env = ScaleReward(env, reward_scale)
     return env
@@ -536,10 +573,11 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
     from .end_to_end import RawFeatures
 
     credit = config.gamma if config.completion_credit else None
+    shaping = (config.shaping, config.gamma) if config.shaping else None
     if config.envs == 1 or config.vec_env == "dummy":
         encoded = isinstance(features, EncoderFeatures)
         fns = [functools.partial(make_training_env, options, RAW_CELL if encoded else features, config.seed, j,
-                                 config.envs, starts[j], config.reward_scale, None, credit)
+                                 config.envs, starts[j], config.reward_scale, None, credit, shaping)
                for j in range(config.envs)]
         if encoded:
             from .vec_encoded import EncodedDummyVecEnv
@@ -549,7 +587,7 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
         ((str(encoder_dir), config.with_proprio) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
-                             config.reward_scale, 1, credit) for j in range(config.envs)]
+                             config.reward_scale, 1, credit, shaping) for j in range(config.envs)]
     return SubprocVecEnv(fns, start_method="spawn")
 
 
