@@ -151,6 +151,16 @@ stages:
   - {name: eval-priv-noise5-shape, kind: eval, inputs: {policy: pol-priv-noise5-shape}, config: *eval,
      runtime: *workers}
 
+  # --- less exploration noise: log std -1.5 (2.2 mm a step) instead of -0.5 (6 mm): near the box a 6 mm draw
+  # lands the peg on the box top, and the fixed-box policy on z learns to hold 50 mm above the hole (it rises
+  # back there when placed 10 or 30 mm above it)
+  - {name: pol-hole-lowstd-range0, kind: train-policy, inputs: {model: repr-hole},
+     config: {<<: *policy, log_std_init: -1.5, box_range_mm: 0}}
+  - {name: pol-hole-lowstd-s0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, log_std_init: -1.5}}
+  - {name: eval-hole-lowstd-range0, kind: eval, inputs: {policy: pol-hole-lowstd-range0}, config: *eval,
+     runtime: *workers}
+  - {name: eval-hole-lowstd-s0, kind: eval, inputs: {policy: pol-hole-lowstd-s0}, config: *eval, runtime: *workers}
+
   # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)
   - {name: pol-priv-noise2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 2.0}}
   - {name: pol-priv-noise5, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 5.0}}
