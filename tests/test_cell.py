@@ -290,3 +290,33 @@ def test_ft_window_is_the_last_32_of_50_samples(square_env):
     raw = env._ft_buffer[-32:]
     noise_free = env._tare - raw
     assert np.abs(obs["ft"] - noise_free).max() < 0.05 * 6  # only the added noise differs
+
+
+def test_envs_dropped_without_close_in_any_order_leave_the_others_rendering():
+    # MuJoCo frees a dropped renderer's GL objects in whatever context is current: another env's, whose
+    # camera then read all-zero RGB and 3 m depth from the third env on (issue 13, item 6).
+    import gc
+
+    reference = gym.make("vt/PegInsertion-v0", image_size=32)
+    expected = reference.reset(seed=1)[0]
+    assert expected["rgb"].max() > 0 and expected["depth"].min() < 2.0
+
+    def check(obs, what):
+        assert np.array_equal(obs["rgb"], expected["rgb"]), f"{what}: RGB differs (max {obs['rgb'].max()})"
+        assert np.array_equal(obs["depth"], expected["depth"]), f"{what}: depth differs"
+
+    for s in range(4):  # the issue's loop: each env replaces (drops) the previous one
+        env = gym.make("vt/PegInsertion-v0", image_size=32)
+        check(env.reset(seed=1)[0], f"loop env {s}")
+    del env
+    envs = [PegInsertionEnv(image_size=32) for _ in range(4)]
+    for drop in (2, 0, 1):  # out of creation order, some collected by the cycle collector
+        envs[drop] = None
+        gc.collect()
+        for i, e in enumerate(envs):
+            if e is not None:
+                check(e.reset(seed=1)[0], f"env {i} after dropping env {drop}")
+    check(reference.reset(seed=1)[0], "the first env, after all that")
+    envs[3].close()
+    envs[3].close()  # closing twice is harmless
+    reference.close()

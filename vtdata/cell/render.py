@@ -111,7 +111,22 @@ class CameraRenderer:
         return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
 
     def close(self) -> None:
-        if self._gl is not None:
-            self._context.free()
-            self._gl.free()
-            self._gl = None
+        """Free the GL objects and the context. MuJoCo frees an MjrContext's objects in whatever GL context
+        is current, which is another renderer's after that one was made (or rendered): ours is made current
+        for the free, and the previous one restored, so dropping a renderer never blanks another's images."""
+        gl, self._gl = getattr(self, "_gl", None), None
+        if gl is None:
+            return
+        context, self._context = getattr(self, "_context", None), None
+        try:
+            if context is not None:
+                with gl.as_current():
+                    context.free()
+        finally:
+            gl.free()
+
+    def __del__(self):  # an env dropped without close(): free in our own context, not in the current one
+        try:
+            self.close()
+        except Exception:  # interpreter shutdown: the GL libraries may already be gone
+            pass
