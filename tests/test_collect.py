@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from vtdata import schema
+from vtdata.cell.reward import OUTCOME_LABELS
 from vtdata.collect import CollectConfig, collect, finished_shards, simulate_episode, work_dir
 from vtdata.labels import AlignmentParams, photometric_error
 from vtdata.merge import DatasetError, merge_datasets
@@ -235,3 +236,26 @@ def test_relabel_with_min_distance_gives_far_partners(collected, tmp_path):
     for i, p in zip(index[ok].tolist(), partner[ok].tolist()):
         assert ep_of[p] == ep_of[i]
         assert np.linalg.norm(tip[p] - tip[i]) >= 0.005 - 1e-9
+
+
+def test_outcome_counts_in_the_data_equal_what_collection_reported(tmp_path):
+    """truth.outcome at each episode's last frame is the episode's outcome, "completed" included (an episode
+    that completes ends on that step: recorded before the step, "completed" never appeared)."""
+    from vtdata.inspect import inspect_dataset
+
+    config = CollectConfig(policy="mixed", pegs=("square", "round"), episodes=3, seed=0, max_steps=150,
+                           image_size=16, heuristic_share=0.7)
+    summary = collect(config, tmp_path / "ds")
+    assert summary["outcomes"]["completed"] >= 1  # else the test shows nothing
+    last = []
+    for table in _tables(tmp_path / "ds"):
+        episode = table.column("episode_index").to_numpy()
+        outcome = table.column(schema.TRUTH_OUTCOME).to_numpy()
+        success = table.column(schema.SUCCESS).to_numpy()
+        for e in np.unique(episode):
+            rows = episode == e
+            last.append(OUTCOME_LABELS[outcome[rows][-1]])
+            assert success[rows].any() == (last[-1] == "completed")
+    assert {o: last.count(o) for o in summary["outcomes"]} == summary["outcomes"]
+    inspected = inspect_dataset(tmp_path / "ds", tmp_path / "inspect")
+    assert {o: inspected["outcomes"][o] for o in summary["outcomes"]} == summary["outcomes"]

@@ -194,7 +194,9 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
             schema.TRUTH_CONTACT_NEXT: np.array([next_info["contact"]]),
             schema.TRUTH_PEG_POS: info["peg_pos_in_hole"].astype(np.float32),
             schema.TRUTH_PEG_QUAT: info["peg_quat_in_hole"].astype(np.float32),
-            schema.TRUTH_OUTCOME: np.array([Outcome[info["outcome"].upper()].value], np.int64),
+            # After the transition, as the other truth.* labels: an episode that completes ends on that step,
+            # so the outcome before it would never read "completed".
+            schema.TRUTH_OUTCOME: np.array([Outcome[next_info["outcome"].upper()].value], np.int64),
             schema.POLICY: np.array([schema.POLICY_IDS[policy_name]], np.int64),
         }
         if config.tactile:
