@@ -60,9 +60,11 @@ def test_summary_and_layout(collected):
     assert not work_dir(root).exists()  # the staging area is gone once the dataset is final
     info = json.loads((root / "meta" / "info.json").read_text())
     assert info["codebase_version"] == "v3.0" and info["fps"] == 20
-    assert info["vt"]["config"]["seed"] == 3
-    assert info["vt"]["labels"]["alignment"]["max_shift"] == 10
-    assert len(info["vt"]["camera"]["intrinsics"]) == 3
+    assert "vt" not in info  # lerobot warns about unknown fields of info.json: vt's block is meta/vt.json
+    vt = json.loads((root / "meta" / "vt.json").read_text())
+    assert vt["config"]["seed"] == 3
+    assert vt["labels"]["alignment"]["max_shift"] == 10
+    assert len(vt["camera"]["intrinsics"]) == 3
     assert set(schema.features(32)) <= set(info["features"])
 
 
@@ -72,7 +74,7 @@ def test_stock_lerobot_loads_every_feature(collected):
     assert len(ds) == summary["frames"] and ds.num_episodes == 4
     item = ds[3]
     assert tuple(item[schema.RGB].shape) == (3, 32, 32)
-    assert tuple(item[schema.DEPTH].shape) == (1, 32, 32)
+    assert tuple(item[schema.DEPTH].shape) == (32, 32, 1)
     assert tuple(item[schema.FORCE_TORQUE].shape) == (32, 6)
     assert tuple(item[schema.FLOW].shape) == (32, 32, 2)
     assert item["task"] == schema.task_sentence("square")

@@ -39,7 +39,7 @@ def dataset(tmp_path_factory):
 def stock(dataset, hf_cache):
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    return LeRobotDataset("vt/x", root=dataset, video_backend="pyav", depth_output_unit="m")
+    return LeRobotDataset("vt/x", root=dataset, video_backend="pyav")
 
 
 @pytest.fixture(scope="module")
@@ -64,7 +64,7 @@ def test_samples_equal_stock(samples, all_samples, stock_items):
         assert ours["rgb"].shape == (3, 32, 32) and ours["rgb"].dtype == torch.float32
         assert (ours["rgb"] - item[schema.RGB]).abs().max() <= 1 / 255 + 1e-7
         assert ours["depth"].shape == (1, 32, 32) and ours["depth"].dtype == torch.float32
-        assert (ours["depth"] - item[schema.DEPTH]).abs().max() <= 1e-3
+        assert torch.equal(ours["depth"], item[schema.DEPTH].permute(2, 0, 1))  # metres, exact
         assert torch.equal(ours["ft"], item[schema.FORCE_TORQUE]) and ours["ft"].shape == (32, 6)
         assert torch.equal(ours["proprio"], item[schema.STATE]) and ours["proprio"].shape == (13,)
         assert torch.equal(ours["action"], item[schema.ACTION])
@@ -80,12 +80,64 @@ def test_samples_equal_stock(samples, all_samples, stock_items):
             assert ours[key].dtype == torch.float32, key
 
 
-def test_depth_matches_stock_millimetres(dataset, samples, hf_cache):
+def _write_older_layout(root: Path, image_size: int = 32) -> tuple[Path, np.ndarray]:
+    """A dataset as vt wrote them before depth left the cameras: depth a 1-channel depth video
+    (observation.images.front_depth), a uint8 flow mask, the vt block inside info.json. Returns (root, the
+    rendered depth of its frames)."""
+    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-    mm = LeRobotDataset("vt/x", root=dataset, video_backend="pyav")  # stock default: millimetres
-    for i in (0, 21, 79):
-        assert (samples[i]["depth"] - mm[i][schema.DEPTH] / 1000).abs().max() <= 1e-3
+    from vtdata.collect import CollectConfig, simulate_episode
+    from vtdata.labels import AlignmentParams
+
+    config = CollectConfig(policy="heuristic", episodes=1, seed=0, max_steps=12, image_size=image_size,
+                           alignment=AlignmentParams(seed=0))
+    frames, summary = simulate_episode(config, 0)
+    features = {k: dict(v) for k, v in schema.features(image_size).items()}
+    features[schema.LEGACY_DEPTH] = {"dtype": "video", "shape": (image_size, image_size, 1),
+                                     "names": ["height", "width", "channels"], "info": {"is_depth_map": True}}
+    del features[schema.DEPTH]
+    features[schema.FLOW_MASK]["dtype"] = "uint8"
+    frames[schema.LEGACY_DEPTH] = frames.pop(schema.DEPTH)
+    frames[schema.FLOW_MASK] = frames[schema.FLOW_MASK].astype(np.uint8)
+    ds = LeRobotDataset.create("vt/old", fps=schema.FPS, features=features, root=root, use_videos=True,
+                               rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18))
+    for t in range(summary["frames"]):
+        ds.add_frame({**{k: frames[k][t] for k in features}, "task": schema.task_sentence(summary["peg"])})
+    ds.save_episode()
+    ds.finalize()
+    info_path = root / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["vt"] = {"config": config.to_dict(), "code_version": {"package": "vt 0.1.0"}}
+    info_path.write_text(json.dumps(info, indent=4))
+    return root, frames[schema.LEGACY_DEPTH]
+
+
+def test_older_layout_is_refused_by_name_and_vt_label_rewrites_it(tmp_path, hf_cache):
+    """A dataset with depth as a 1-channel camera: the loader names the fix, and the merge behind `vt label`
+    rewrites it as the observation.depth array (within the depth video's 1 mm), a bool mask, meta/vt.json."""
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from vtdata.merge import DatasetError, merge_datasets
+
+    old, rendered = _write_older_layout(tmp_path / "old")
+    with pytest.raises(DatasetError, match=r"older layout.*front_depth.*vt label"):
+        TrainingSamples(old)
+    merge_datasets([old], tmp_path / "new")
+    info = json.loads((tmp_path / "new" / "meta" / "info.json").read_text())
+    assert "vt" not in info and schema.LEGACY_DEPTH not in info["features"]
+    assert info["features"][schema.DEPTH]["dtype"] == "float32"
+    assert info["features"][schema.FLOW_MASK]["dtype"] == "bool"
+    assert not (tmp_path / "new" / "videos" / schema.LEGACY_DEPTH).exists()
+    vt = json.loads((tmp_path / "new" / "meta" / "vt.json").read_text())
+    assert vt["config"]["image_size"] == 32 and "labels" in vt
+    samples = TrainingSamples(tmp_path / "new")
+    stock = LeRobotDataset("vt/new", root=tmp_path / "new", video_backend="pyav")
+    assert len(samples) == len(stock) == len(rendered)
+    for i in range(len(samples)):
+        assert (samples[i]["depth"][0] - torch.from_numpy(rendered[i, ..., 0])).abs().max() <= 1e-3
+        assert torch.equal(samples[i]["depth"], stock[i][schema.DEPTH].permute(2, 0, 1))
+        assert stock[i][schema.FLOW_MASK].dtype == torch.bool
 
 
 def test_partner_and_next_position(samples, all_samples, stock_items):

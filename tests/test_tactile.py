@@ -191,7 +191,8 @@ def test_the_dataset_round_trips_the_tactile_feature(tactile_dataset):
     spec = info["features"][schema.TACTILE]
     assert spec["dtype"] == "float32" and tuple(spec["shape"]) == (2, 3, 6, 8)
     assert "touch_grid" in spec["description"]
-    assert info["vt"]["config"]["tactile"] is True and info["vt"]["config"]["tactile_size"] == [6, 8]
+    vt = json.loads((root / "meta" / "vt.json").read_text())
+    assert vt["config"]["tactile"] is True and vt["config"]["tactile_size"] == [6, 8]
     # what the cell gave, frame by frame, is what the parquet holds
     expected = np.concatenate([simulate_episode(TACTILE_CONFIG, i)[0][schema.TACTILE] for i in range(2)])
     import pyarrow as pa

@@ -401,8 +401,8 @@ def _without_feature(dataset, tmp_path, key):
 def test_missing_modality_or_label_is_refused_before_training(dataset, tmp_path):
     from vtmodels.train import SchemaMismatchError, check_dataset_for_model
 
-    no_depth = _without_feature(dataset, tmp_path, "observation.images.front_depth")
-    with pytest.raises(SchemaMismatchError, match=r"front_depth \(for the depth modality\).*--modalities"):
+    no_depth = _without_feature(dataset, tmp_path, "observation.depth")
+    with pytest.raises(SchemaMismatchError, match=r"observation\.depth \(for the depth modality\).*--modalities"):
         train(no_depth, tmp_path / "run", _config(), progress=False)
     assert not (tmp_path / "run").exists()
     check_dataset_for_model(no_depth, ModelConfig(modalities=("rgb", "ft", "proprio"), image_size=32))

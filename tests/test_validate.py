@@ -145,10 +145,10 @@ def test_feature_removed_from_info_fails_schema(dataset, tmp_path):
 
 def test_vt_block_without_camera_fails_schema(dataset, tmp_path):
     bad = _copy(dataset, tmp_path / "bad")
-    info_path = bad / "meta" / "info.json"
-    info = json.loads(info_path.read_text())
-    del info["vt"]["camera"]["intrinsics"]
-    info_path.write_text(json.dumps(info, indent=4))
+    vt_path = bad / "meta" / "vt.json"
+    vt = json.loads(vt_path.read_text())
+    del vt["camera"]["intrinsics"]
+    vt_path.write_text(json.dumps(vt, indent=4))
     report = validate_dataset(bad, stock_load=False)
     assert report.check("schema").status == "fail" and "intrinsics" in report.check("schema").detail
 

@@ -12,7 +12,7 @@ the same dataset, in the same run.
   `DataLoader(num_workers=K, multiprocessing_context="spawn")`, with sequential
   batches and with `EpisodeBatchSampler` (shuffled; worker start-up included
   in samples_per_s, excluded from steady_samples_per_s).
-- stock: `LeRobotDataset(root, video_backend="pyav", depth_output_unit="m")`.
+- stock: `LeRobotDataset(root, video_backend="pyav")` (depth is an array in metres).
   stock_method "getitem+rows" (default): `ds[i]` for the frame, and for the
   partner and the next frame only their state and F/T rows through the stock
   `ds.select_columns([...])[j]` (the cheapest stock way to the same content).
@@ -55,7 +55,7 @@ def _stock_sample(ds, i: int, rows, method: str, length_of: dict[int, tuple[int,
     ee_next = numeric(i + 1)[1][:3] if i + 1 < stop else item[schema.STATE][:3]
     return {
         "rgb": item[schema.RGB],
-        "depth": item[schema.DEPTH],
+        "depth": item[schema.DEPTH].permute(2, 0, 1).contiguous(),
         "ft": item[schema.FORCE_TORQUE],
         "proprio": item[schema.STATE],
         "action": item[schema.ACTION],
@@ -214,7 +214,7 @@ def bench_load(root: str | Path | None = None, frames: int = 1000, *, stock_fram
 
         with _datasets_cache(tmp / "hf-datasets-cache" if tmp is not None else None):
             started = time.perf_counter()
-            ds = LeRobotDataset("vt/bench-load", root=root, video_backend="pyav", depth_output_unit="m")
+            ds = LeRobotDataset("vt/bench-load", root=root, video_backend="pyav")
             rows = ds.select_columns([schema.STATE, schema.FORCE_TORQUE])
             stock_open_s = time.perf_counter() - started
             bounds = {int(e): (int(a), int(b)) for e, a, b in zip(ds.meta.episodes["episode_index"],

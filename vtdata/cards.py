@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 from typing import Any
 
+from .schema import DEPTH, LEGACY_DEPTH, RGB
 from .store import read_info
 
 CARDS_DIR = Path(__file__).resolve().parents[1] / "cards"
@@ -90,17 +91,33 @@ def _names(names: Any) -> str:
     return str(names)
 
 
+def _shape_text(shape: Any) -> str:
+    if not isinstance(shape, (list, tuple)):
+        return str(shape)
+    return "(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
+
+
+def _stock_load_text(feature: dict[str, Any]) -> str:
+    """What stock LeRobotDataset returns for the feature: dtype and shape of the tensor in an item."""
+    from .schema import stock_load
+
+    try:
+        dtype, shape = stock_load(feature)
+    except (KeyError, TypeError, IndexError, ValueError):
+        return ""
+    return f"{dtype} {_shape_text(shape)}" + (" in [0, 1]" if feature.get("dtype") in ("video", "image") else "")
+
+
 def schema_rows(info: dict[str, Any]) -> list[dict[str, str]]:
     rows = []
     for key, feature in (info.get("features") or {}).items():
         if not isinstance(feature, dict):
             continue
-        shape = feature.get("shape")
         rows.append({
             "key": _cell(key),
             "dtype": _cell(feature.get("dtype")),
-            "shape": _cell("(" + ", ".join(str(s) for s in shape) + ("," if len(shape) == 1 else "") + ")"
-                           if isinstance(shape, (list, tuple)) else shape),
+            "shape": _cell(_shape_text(feature.get("shape"))),
+            "loads": _cell(_stock_load_text(feature)),
             "names": _cell(_names(feature.get("names"))),
             "description": _cell(_description(feature)),
         })
@@ -161,7 +178,8 @@ def _yaml_block(value: Any) -> str:
 
 
 def label_sections(vt: Any) -> list[dict[str, str]]:
-    """Readable sub-sections for whatever info.json holds under "vt": one per top-level key."""
+    """Readable sub-sections for vt's provenance block (meta/vt.json; info.json's "vt" key in older
+    datasets): one per top-level key."""
     if vt is None:
         return []
     if not isinstance(vt, dict):
@@ -234,6 +252,9 @@ def render_dataset_card(dataset_dir: str | os.PathLike, extra: dict[str, Any] | 
         "tasks": tasks[:MAX_TASKS],
         "more_tasks": max(0, len(tasks) - MAX_TASKS),
         "schema": schema_rows(info),
+        # the current vt layout (depth an array, not a camera): the card explains stock training with it
+        "vt_layout": DEPTH in (info.get("features") or {}) and LEGACY_DEPTH not in (info.get("features") or {}),
+        "camera": RGB, "depth_key": DEPTH,
         "labels": label_sections(vt),
         "stats": stats_rows(stats) if isinstance(stats, dict) else [],
     }

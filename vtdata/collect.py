@@ -187,7 +187,7 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
             schema.DONE: np.array([done]),
             schema.SUCCESS: np.array([next_info["completed"]]),
             schema.FLOW: flow.astype(np.float32),
-            schema.FLOW_MASK: valid[..., None].astype(np.uint8),
+            schema.FLOW_MASK: valid[..., None].astype(bool),
             schema.CONTACT_NEXT: np.array([False]),  # computed from the F/T stream at merge time
             schema.PARTNER: np.array([-1], np.int64),  # ditto
             schema.PARTNER_SHIFT: np.array([0], np.int64),
@@ -214,7 +214,7 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
 
 def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
     """Write one episode as a finalized LeRobot dataset at `root` (which must not exist)."""
-    from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
+    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import dataset_writer
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -229,17 +229,13 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
         robot_type="kuka_iiwa7", use_videos=True,
         # Per-episode encoding (not streaming): lerobot's streaming encoder updates quantile
         # histograms on every frame, where the per-episode path samples frames for stats; it
-        # costs 4.4 instead of 6.2 ms of CPU a frame. x265's ultrafast preset (still lossless)
-        # takes 4 ms a frame less than its default for a 1.8x larger depth video.
-        # x265 logs through its own stderr, not libav's: log-level=error keeps the terminal readable.
+        # costs 4.4 instead of 6.2 ms of CPU a frame. The one video is RGB (depth is an array).
         rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast"),
-        depth_encoder=DepthEncoderConfig(preset="ultrafast",
-                                         extra_options={"x265-params": "lossless=1:log-level=error"}),
         streaming_encoding=False, image_writer_threads=2,
     )
     task = schema.task_sentence(summary["peg"])
     n = summary["frames"]
-    written = [k for k in frames if k not in schema.DENSE_LABELS]
+    written = [k for k in frames if k not in schema.DENSE_COLUMNS]
     for t in range(n):
         frame = {key: frames[key][t] for key in written}
         frame["task"] = task
@@ -249,7 +245,7 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
     dataset.save_episode(parallel_encoding=False)
     dataset.finalize()
     # The dense labels go beside the shard; the merge adds them as columns.
-    np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_LABELS})
+    np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_COLUMNS})
     (root / "meta" / "vt_episode.json").write_text(json.dumps(summary))
 
 

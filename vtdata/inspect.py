@@ -73,6 +73,10 @@ def inspect_dataset(path, out_dir, *, report: Report | None = None, n_frames: in
             return column_to_numpy(t.column(name)) if name in t.column_names else default
 
         outcome = col(schema.TRUTH_OUTCOME)
+        success = col(schema.SUCCESS)
+        if outcome is not None and success is not None and success.any():
+            # datasets collected before truth.outcome was recorded after the transition never read "completed"
+            outcome = np.maximum(outcome, OUTCOME_LABELS.index("completed"))
         policy = col(schema.POLICY)
         tasks = list(ep.row.get("tasks") or [])
         episodes.append({
@@ -232,13 +236,15 @@ def _summary_md(root: Path, info: dict, n: dict, report: Report, frames_note: st
 
 # --- frames.png ------------------------------------------------------------------------------
 def decode_depth(root: Path, info: dict, row: dict) -> np.ndarray:
-    """(T, H, W) float32 metres: an episode's depth video decoded with PyAV and lerobot's dequantization."""
+    """(T, H, W) float32 metres: an episode's depth video (the older vt layout) decoded with PyAV and
+    lerobot's dequantization."""
     import av
     from lerobot.datasets.depth_utils import dequantize_depth
 
-    spec = (info["features"].get(schema.DEPTH) or {}).get("info") or {}
-    rel = info["video_path"].format(video_key=schema.DEPTH, chunk_index=row[f"videos/{schema.DEPTH}/chunk_index"],
-                                    file_index=row[f"videos/{schema.DEPTH}/file_index"])
+    key = schema.LEGACY_DEPTH
+    spec = (info["features"].get(key) or {}).get("info") or {}
+    rel = info["video_path"].format(video_key=key, chunk_index=row[f"videos/{key}/chunk_index"],
+                                    file_index=row[f"videos/{key}/file_index"])
     pix_fmt = spec.get("video.pix_fmt", "gray12le")
     frames = []
     with av.open(str(Path(root) / rel)) as container:
@@ -283,7 +289,8 @@ def _colour_wheel(ax) -> None:
 
 
 def _pick_frames(root: Path, info: dict, episodes: list[dict], n_frames: int) -> list[tuple]:
-    """Up to n_frames (episode, t, flow, valid): episodes spread evenly, each at its frame with the most flow."""
+    """Up to n_frames (episode, t, flow, valid, depth or None): episodes spread evenly, each at its frame with
+    the most flow; depth (m) from the observation.depth column (None in the older layout's depth video)."""
     from vtdata.merge import column_to_numpy
 
     size = _image_size(info)
@@ -293,7 +300,8 @@ def _pick_frames(root: Path, info: dict, episodes: list[dict], n_frames: int) ->
     chosen = {episodes[i]["episode"]: episodes[i] for i in picks}
     rows = [e["row"] for e in episodes]
     out = []
-    for ep in iter_episodes(root, info, rows, columns=[schema.FLOW, schema.FLOW_MASK], only=set(chosen)):
+    columns = [schema.FLOW, schema.FLOW_MASK] + ([schema.DEPTH] if schema.DEPTH in info["features"] else [])
+    for ep in iter_episodes(root, info, rows, columns=columns, only=set(chosen)):
         if ep.error is not None or schema.FLOW not in ep.table.column_names:
             continue
         n = ep.table.num_rows
@@ -301,7 +309,10 @@ def _pick_frames(root: Path, info: dict, episodes: list[dict], n_frames: int) ->
         valid = column_to_numpy(ep.table.column(schema.FLOW_MASK)).reshape(n, size, size) == 1
         motion = (np.hypot(flow[..., 0], flow[..., 1]) * valid).sum(axis=(1, 2))
         t = int(np.argmax(motion[:-1])) if n > 1 else 0
-        out.append((chosen[ep.index], t, flow[t].copy(), valid[t].copy()))
+        depth = None
+        if schema.DEPTH in ep.table.column_names:
+            depth = column_to_numpy(ep.table.column(schema.DEPTH)).reshape(n, size, size)[t].astype(np.float32)
+        out.append((chosen[ep.index], t, flow[t].copy(), valid[t].copy(), depth))
     return out
 
 
@@ -318,16 +329,17 @@ def _plot_frames(root: Path, info: dict, episodes: list[dict], path: Path, n_fra
     rows = len(picks)
     fig, axes = plt.subplots(rows, 4, figsize=(13, 3.2 * rows + 0.6), squeeze=False,
                              gridspec_kw={"wspace": 0.25, "hspace": 0.35})
-    vmax = max(float(np.hypot(f[..., 0], f[..., 1]).max()) for _, _, f, _ in picks) or 1.0
-    for r, (e, t, flow, valid) in enumerate(picks):
+    vmax = max(float(np.hypot(f[..., 0], f[..., 1]).max()) for _, _, f, _, _ in picks) or 1.0
+    for r, (e, t, flow, valid, depth) in enumerate(picks):
         try:
             rgb = decode_rgb(root, info, e["row"], frames=t + 1)[t]
         except Exception:
             rgb = np.zeros(flow.shape[:2] + (3,), np.uint8)
-        try:
-            depth = decode_depth(root, info, e["row"])[t]
-        except Exception:
-            depth = np.full(flow.shape[:2], np.nan, np.float32)
+        if depth is None:
+            try:
+                depth = decode_depth(root, info, e["row"])[t]
+            except Exception:
+                depth = np.full(flow.shape[:2], np.nan, np.float32)
         gray = (rgb.astype(np.float64) @ np.array([0.299, 0.587, 0.114])) / 255.0
         size = flow.shape[0]
         mag = np.hypot(flow[..., 0], flow[..., 1])

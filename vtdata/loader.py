@@ -2,9 +2,9 @@
 
 `LeRobotDataset.__getitem__` converts Arrow rows to Python lists for every
 array feature (40-65 ms a frame for a 128 x 128 x 2 flow field) and seeks and
-decodes both videos for every frame. `TrainingSamples` instead works an episode
+decodes the video for every frame. `TrainingSamples` instead works an episode
 at a time: the first sample of an episode reads the episode's parquet columns
-once into numpy (`vtdata.merge.column_to_numpy`) and decodes its two video files
+once into numpy (`vtdata.merge.column_to_numpy`) and decodes its RGB video file
 sequentially once, then every frame of that episode is an in-memory slice. Each
 process (main or DataLoader worker) keeps its own LRU of decoded episodes,
 bounded in bytes (`cache_mb`); nothing is decoded before the first sample, so a
@@ -12,12 +12,11 @@ bounded in bytes (`cache_mb`); nothing is decoded before the first sample, so a
 
 Decoding matches lerobot's reader: RGB frames are picked by the same
 nearest-timestamp rule (`from_timestamp + timestamp`, tolerance 1e-4 s) and
-scaled as `uint8 -> float32 / 255`; depth is decoded as gray12le with PyAV and
-dequantized with lerobot's own `dequantize_depth` and the `DepthEncoderConfig`
-recorded in the feature's info (metres, i.e. `depth_output_unit="m"`). The RGB
-decoder is torchcodec when it is usable (faster than PyAV here, the same
-pixels), else PyAV; depth always uses PyAV (torchcodec has no 12-bit gray
-output, and lerobot falls back to PyAV for depth too).
+scaled as `uint8 -> float32 / 255`; depth (metres) is the observation.depth
+array column, read like the flow. The RGB decoder is torchcodec when it is
+usable (faster than PyAV here, the same pixels), else PyAV. (Datasets of the
+older layout, with a depth video, are rewritten by `vt label`, which decodes
+that video with `_decode_depth`: PyAV and lerobot's own dequantization.)
 
 Access patterns: sequential order and any order that stays within a few
 episodes at a time are cheap (each episode is decoded once per pass). A fully
@@ -55,7 +54,7 @@ VIDEO_BACKENDS = ("auto", "torchcodec", "pyav")
 # The parquet columns an episode load reads (the truth.* and info.* columns are not needed): the small ones
 # first (their timestamps say which video frames to decode), then the dense labels while the videos decode.
 _SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
-_DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
+_DENSE_COLUMNS = (schema.DEPTH, schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
                "touch_offset", "has_touch", "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
 
@@ -84,12 +83,12 @@ def touch_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray)
 def _required_features(height: int, width: int) -> dict[str, tuple[str, tuple | None]]:
     """feature -> (dtype, shape or None) that TrainingSamples needs, for images of height x width."""
     spec = schema.features(height)
-    out: dict[str, tuple[str, tuple | None]] = {schema.RGB: ("video", (height, width, 3)),
-                                                 schema.DEPTH: ("video", (height, width, 1))}
+    out: dict[str, tuple[str, tuple | None]] = {schema.RGB: ("video", (height, width, 3))}
     for key in (schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER):
         out[key] = (spec[key]["dtype"], tuple(spec[key]["shape"]))
+    out[schema.DEPTH] = ("float32", (height, width, 1))
     out[schema.FLOW] = ("float32", (height, width, 2))
-    out[schema.FLOW_MASK] = ("uint8", (height, width, 1))
+    out[schema.FLOW_MASK] = ("bool", (height, width, 1))
     return out
 
 
@@ -102,8 +101,8 @@ class _EpisodeRef:
     start: int  # dataset_from_index
     stop: int  # dataset_to_index
     data_path: Path
-    video_paths: tuple[Path, Path]  # RGB, depth
-    video_ranges: tuple[tuple[float, float], tuple[float, float]]  # (from_timestamp, to_timestamp) each
+    video_path: Path  # RGB
+    video_range: tuple[float, float]  # (from_timestamp, to_timestamp)
 
 
 class _Episode:
@@ -193,7 +192,8 @@ def _decode_rgb(path: Path, query_ts: np.ndarray, video_range: tuple[float, floa
 
 
 def _decode_depth(path: Path, query_ts: np.ndarray, depth_params: dict) -> np.ndarray:
-    """(n, 1, H, W) float32 metres, decoded and dequantized exactly as lerobot's reader does."""
+    """(n, 1, H, W) float32 metres from a LeRobot depth video (the older vt layout), decoded and dequantized
+    exactly as lerobot's reader does."""
     from lerobot.datasets.depth_utils import dequantize_depth
 
     arrays, stamps = _decode_pyav(path, float(query_ts.min()), float(query_ts.max()), "gray12le")
@@ -230,9 +230,9 @@ class TrainingSamples(Dataset):
     given, the dataset's images must be this many pixels square. `cache_mb`:
     bound on the decoded episodes each process keeps (at least one is always
     kept). `video_backend`: "auto" (torchcodec if usable, else PyAV),
-    "torchcodec" or "pyav", for RGB; depth always decodes with PyAV.
-    `decode_threads`: decode the videos in two threads while the dense labels'
-    parquet columns are read (threads live only during an episode load).
+    "torchcodec" or "pyav", for RGB. `decode_threads`: decode the video in a
+    thread while the dense columns (depth, flow, mask) are read from parquet
+    (the thread lives only during an episode load).
 
     A sample is a dict of tensors: rgb (3, H, W) float32 in [0, 1]; depth
     (1, H, W) float32 m; ft (32, 6); proprio (13,) = observation.state; action
@@ -254,6 +254,11 @@ class TrainingSamples(Dataset):
         self.root = Path(root)
         info = read_info(self.root)
         features = info.get("features") or {}
+        if schema.LEGACY_DEPTH in features and schema.DEPTH not in features:
+            raise DatasetError(f"{self.root} is a vt dataset of the older layout: depth is the video "
+                               f"{schema.LEGACY_DEPTH} (stock LeRobot policies take it for an RGB camera), not "
+                               f"the {schema.DEPTH} array; rewrite it with `vt label {self.root} --out NEW_DIR` "
+                               f"(same labels, depth decoded once) or re-collect it with `vt collect`")
         missing = [k for k in (schema.RGB, schema.DEPTH, schema.FLOW, schema.FLOW_MASK, schema.STATE,
                                schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
                    if k not in features]
@@ -267,11 +272,7 @@ class TrainingSamples(Dataset):
             if have_dtype != dtype or (shape is not None and have_shape != shape):
                 raise DatasetError(f"{self.root}: feature {key!r} is {have_dtype} {list(have_shape)}, vt's loader "
                                    f"needs {dtype} {list(shape or [])}; the dataset was not made by this version "
-                                   f"of `vt collect` (re-collect it)")
-        depth_info = features[schema.DEPTH].get("info") or {}
-        if not depth_info.get("is_depth_map"):
-            raise DatasetError(f"{self.root}: feature {schema.DEPTH!r} is not a depth map (its info lacks "
-                               f"is_depth_map: true); re-collect the dataset with `vt collect`")
+                                   f"of `vt collect` (re-collect it, or rewrite it with `vt label`)")
         if image_size is not None and (height, width) != (image_size, image_size):
             raise ValueError(f"{self.root} has {height}x{width} px images ({schema.RGB}); image_size={image_size} "
                              f"was asked for: pass image_size={height} or use a dataset collected with "
@@ -287,26 +288,23 @@ class TrainingSamples(Dataset):
         self.cache_bytes = int(cache_mb * 2**20)
         self.decode_threads = bool(decode_threads)
         self.video_backend = _default_backend() if video_backend == "auto" else video_backend
-        self._depth_params = _depth_params(depth_info)
 
         table = read_episodes(self.root)
         refs: dict[int, _EpisodeRef] = {}
-        keys = (schema.RGB, schema.DEPTH)
+        k = schema.RGB
         for ep in table.to_pylist():
             e = int(ep["episode_index"])
             try:
                 data = self.root / info["data_path"].format(chunk_index=ep["data/chunk_index"],
                                                             file_index=ep["data/file_index"])
-                videos = tuple(self.root / info["video_path"].format(
+                video = self.root / info["video_path"].format(
                     video_key=k, chunk_index=ep[f"videos/{k}/chunk_index"], file_index=ep[f"videos/{k}/file_index"])
-                    for k in keys)
-                ranges = tuple((float(ep[f"videos/{k}/from_timestamp"]), float(ep[f"videos/{k}/to_timestamp"]))
-                               for k in keys)
+                video_range = (float(ep[f"videos/{k}/from_timestamp"]), float(ep[f"videos/{k}/to_timestamp"]))
             except KeyError as exc:
                 raise DatasetError(f"{self.root}: meta/episodes lacks the column {exc.args[0]!r}; the dataset is "
                                    f"not a finalized LeRobot v3.0 video dataset (re-create or re-pull it)") from None
             refs[e] = _EpisodeRef(e, int(ep["length"]), int(ep["dataset_from_index"]), int(ep["dataset_to_index"]),
-                                  data, videos, ranges)  # type: ignore[arg-type]
+                                  data, video, video_range)
         self._refs = refs
         all_ids = sorted(refs)
         if episodes is None:
@@ -321,7 +319,7 @@ class TrainingSamples(Dataset):
             raise ValueError(f"no episodes selected from {self.root}")
         for e in chosen:
             ref = refs[e]
-            for path in (ref.data_path, *ref.video_paths):
+            for path in (ref.data_path, ref.video_path):
                 if not path.is_file():
                     raise DatasetError(f"{path} is missing (episode {e}); the dataset is incomplete: re-pull or "
                                        f"re-create it")
@@ -339,8 +337,7 @@ class TrainingSamples(Dataset):
         self._cache: OrderedDict[int, _Episode] = OrderedDict()
         self._cached_bytes = 0
         self._light: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()  # partner episodes' state, F/T
-        self.stats = {"episode_loads": 0, "load_seconds": 0.0, "parquet_seconds": 0.0, "rgb_seconds": 0.0,
-                      "depth_seconds": 0.0}
+        self.stats = {"episode_loads": 0, "load_seconds": 0.0, "parquet_seconds": 0.0, "rgb_seconds": 0.0}
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -438,20 +435,17 @@ class TrainingSamples(Dataset):
         n = ref.length
         rows = self._read_rows(ref, self._small_columns)
         ts = rows["timestamp"].reshape(n).astype(np.float64)
-        (rgb_path, depth_path), (rgb_range, depth_range) = ref.video_paths, ref.video_ranges
+        rgb_path, rgb_range = ref.video_path, ref.video_range
         rgb_job = (_decode_rgb, rgb_path, rgb_range[0] + ts, rgb_range, self.video_backend)
-        depth_job = (_decode_depth, depth_path, depth_range[0] + ts, self._depth_params)
         dense_job = (self._read_rows, ref, _DENSE_COLUMNS)
         if self.decode_threads:
-            # Arrow and the video decoders release the GIL: the flow field's parquet decoding (one column,
-            # one core) overlaps the two videos'. The threads end with the load (nothing to inherit on fork).
-            with ThreadPoolExecutor(max_workers=2, thread_name_prefix="vt-load") as pool:
-                rgb_f, depth_f = pool.submit(_timed, *rgb_job), pool.submit(_timed, *depth_job)
-                (dense, dense_s), (rgb, rgb_s), (depth, depth_s) = _timed(*dense_job), rgb_f.result(), \
-                    depth_f.result()
+            # Arrow and the video decoder release the GIL: the dense columns' parquet decoding overlaps the
+            # video's. The thread ends with the load (nothing to inherit on fork).
+            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="vt-load") as pool:
+                rgb_f = pool.submit(_timed, *rgb_job)
+                (dense, dense_s), (rgb, rgb_s) = _timed(*dense_job), rgb_f.result()
         else:
-            (dense, dense_s), (rgb, rgb_s), (depth, depth_s) = _timed(*dense_job), _timed(*rgb_job), \
-                _timed(*depth_job)
+            (dense, dense_s), (rgb, rgb_s) = _timed(*dense_job), _timed(*rgb_job)
         rows.update(dense)
         ep = _Episode()
         ep.ref = ref
@@ -469,18 +463,17 @@ class TrainingSamples(Dataset):
         ee = ep.state[:, :3]
         ep.ee_next = np.concatenate([ee[1:], ee[-1:]]) if n else ee.copy()
         ep.touch_offset, ep.has_touch = touch_targets(ee, ep.ee_next, ep.contact)
-        ep.rgb, ep.depth = rgb, depth
-        for path, frames, channels in ((rgb_path, ep.rgb, 3), (depth_path, ep.depth, 1)):
-            if tuple(frames.shape) != (n, channels, h, w):
-                raise DatasetError(f"{path}: decoded frames are {tuple(frames.shape[1:])}, the dataset's features "
-                                   f"say {(channels, h, w)}; the video does not match meta/info.json")
+        ep.rgb = rgb
+        ep.depth = np.ascontiguousarray(rows[schema.DEPTH].reshape(n, h, w, 1).transpose(0, 3, 1, 2), np.float32)
+        if tuple(rgb.shape) != (n, 3, h, w):
+            raise DatasetError(f"{rgb_path}: decoded frames are {tuple(rgb.shape[1:])}, the dataset's features "
+                               f"say {(3, h, w)}; the video does not match meta/info.json")
         ep.nbytes = ep.nbytes_total()
         s = self.stats
         s["episode_loads"] += 1
         s["load_seconds"] += time.perf_counter() - started
         s["parquet_seconds"] += dense_s
         s["rgb_seconds"] += rgb_s
-        s["depth_seconds"] += depth_s
         return ep
 
     def _frame_numeric(self, ep: _Episode, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

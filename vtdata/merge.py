@@ -7,7 +7,10 @@ copied, never re-encoded), the per-frame index columns are rewritten, the episod
 metadata is re-indexed, the tasks are re-mapped and the stats re-aggregated with
 lerobot's own functions. The same pass recomputes the F/T contact label and the
 misaligned partners from their parameters, so `vt label` is a merge of one
-dataset with new parameters.
+dataset with new parameters. It also brings a dataset of an older vt layout to
+the current one: a depth video (observation.images.front_depth) becomes the
+observation.depth array (decoded as lerobot decodes it), a uint8 flow mask a
+bool one, and the "vt" block of meta/info.json moves to meta/vt.json.
 
 The output is built in a temporary sibling directory and swapped in atomically:
 a reader sees the old dataset or the new one, never half of one.
@@ -35,7 +38,8 @@ from vtdata import schema
 from vtdata.labels import AlignmentParams, ContactParams, contact_from_ft, contact_next, misaligned_partners
 
 CODEBASE_VERSION = "v3.0"
-DENSE_LABELS_FILE = "vt_dense_labels.npz"  # beside a collection shard: flow and mask, (T, ...) arrays
+DENSE_LABELS_FILE = "vt_dense_labels.npz"  # beside a collection shard: depth, flow and mask, (T, ...) arrays
+VT_META_FILE = "meta/vt.json"  # vt's provenance block (lerobot warns about unknown keys in info.json)
 CHUNK_SIZE = 1000  # files per chunk folder, LeRobot's default
 RELABELED = (schema.CONTACT_NEXT, schema.PARTNER, schema.PARTNER_SHIFT)
 
@@ -208,7 +212,8 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
         missing = [k for k in RELABELED if k not in info["features"]]
         if missing:
             raise DatasetError(f"{src} lacks the vt label columns {missing}: it is not a vt dataset")
-        dense_missing = [k for k in schema.DENSE_LABELS if k not in info["features"]]
+        dense_missing = [k for k in schema.DENSE_COLUMNS if k not in info["features"]
+                         and not (k == schema.DEPTH and schema.LEGACY_DEPTH in info["features"])]
         if dense_missing and not (src / DENSE_LABELS_FILE).is_file():
             raise DatasetError(f"{src} has neither the {dense_missing} columns nor {DENSE_LABELS_FILE}")
     video_keys = [k for k, f in features.items() if f["dtype"] == "video"]
@@ -296,7 +301,8 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
             labels = _relabel(table, partners[offset:offset + n], shifts[offset:offset + n], contact)
             if (src / DENSE_LABELS_FILE).is_file() and schema.FLOW not in info["features"]:
                 with np.load(src / DENSE_LABELS_FILE) as dense:
-                    labels.update({key: dense[key] for key in schema.DENSE_LABELS})
+                    labels.update({key: dense[key] for key in schema.DENSE_COLUMNS})
+            labels.update(_upgraded_columns(src, info, ep, table, features))
             table = _put_columns(table, {**arrays, **labels}, hf_schema)
             table = table.select(hf_schema.names).cast(hf_schema)
             dst.parent.mkdir(parents=True, exist_ok=True)
@@ -304,7 +310,9 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
             # takes 40 % less space than pyarrow's defaults.
             pq.write_table(table, dst, compression="zstd", compression_level=1, use_dictionary=False)
 
-            row = dict(ep)
+            dropped = [k for k in info["features"] if k not in features]  # an old layout's depth video
+            row = {k: v for k, v in ep.items()
+                   if not any(k.startswith(f"{prefix}/{old}/") for old in dropped for prefix in ("videos", "stats"))}
             _link_videos(src, info, ep, tmp, video_keys, chunk, file)
             for key in video_keys:
                 row[f"videos/{key}/chunk_index"], row[f"videos/{key}/file_index"] = chunk, file
@@ -326,8 +334,9 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
 
         episodes_path = tmp / "meta" / "episodes" / "chunk-000" / "file-000.parquet"
         episodes_path.parent.mkdir(parents=True, exist_ok=True)
-        pq.write_table(pa.Table.from_pylist(rows, schema=_episodes_schema(read_episodes(sources[0]).schema, rows[0])),
-                       episodes_path)
+        source_schema = read_episodes(sources[0]).schema
+        source_schema = pa.schema([f for f in source_schema if f.name in rows[0]], metadata=source_schema.metadata)
+        pq.write_table(pa.Table.from_pylist(rows, schema=_episodes_schema(source_schema, rows[0])), episodes_path)
 
         from lerobot.datasets.compute_stats import aggregate_stats
         from lerobot.datasets.io_utils import write_stats, write_tasks
@@ -339,11 +348,11 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
         info["features"] = {k: {**f, "shape": list(f["shape"])} for k, f in features.items()}
         info.update(total_episodes=len(plan), total_frames=offset, total_tasks=len(tasks),
                     splits={"train": f"0:{len(plan)}"})
-        vt = dict(info.get("vt") or {})
+        vt = dict(info.pop("vt", None) or {})
         vt.update(vt_meta or {})
         vt["labels"] = {"contact": asdict(contact), "alignment": asdict(alignment)}
-        info["vt"] = vt
         (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=4))
+        (tmp / VT_META_FILE).write_text(json.dumps(vt, indent=4))
         swap_into_place(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -352,13 +361,38 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
 
 
 def _output_features(source: dict) -> dict:
-    """The source's features (shapes as tuples) plus the dense labels a collection shard keeps beside it."""
-    out = {k: {**f, "shape": tuple(f["shape"])} for k, f in source.items()}
+    """The source's features (shapes as tuples) plus the dense columns a collection shard keeps beside it,
+    in the current layout: an old dataset's depth video becomes the depth array, its uint8 mask a bool one."""
+    out = {k: {**f, "shape": tuple(f["shape"])} for k, f in source.items() if k != schema.LEGACY_DEPTH}
     size = out[schema.RGB]["shape"][0] if schema.RGB in out else None
-    for key in schema.DENSE_LABELS:
-        if key not in out and size is not None:
-            spec = schema.features(size)[key]
-            out[key] = {**spec, "shape": tuple(spec["shape"])}
+    if size is None:
+        return out
+    current = schema.features(size)
+    for key in schema.DENSE_COLUMNS:
+        if key not in out or (key == schema.FLOW_MASK and out[key]["dtype"] != current[key]["dtype"]):
+            out[key] = {**current[key], "shape": tuple(current[key]["shape"])}
+    order = list(current) + [k for k in out if k not in current]  # the schema's order, then the rest
+    return {k: out[k] for k in order if k in out}
+
+
+def _upgraded_columns(src: Path, info: dict, ep: dict, table: pa.Table, features: dict) -> dict[str, np.ndarray]:
+    """The columns of one episode of an older vt layout, in the current one (nothing for a current dataset):
+    depth decoded from the depth video as lerobot's reader decodes it (metres), a uint8 mask as bool."""
+    out: dict[str, np.ndarray] = {}
+    n = table.num_rows
+    size = int(features[schema.RGB]["shape"][0])
+    if schema.LEGACY_DEPTH in info["features"] and schema.DEPTH not in info["features"]:
+        from vtdata.loader import _decode_depth, _depth_params
+
+        key = schema.LEGACY_DEPTH
+        video = src / info["video_path"].format(video_key=key, chunk_index=ep[f"videos/{key}/chunk_index"],
+                                                file_index=ep[f"videos/{key}/file_index"])
+        ts = float(ep[f"videos/{key}/from_timestamp"]) + column_to_numpy(table.column("timestamp")).astype(np.float64)
+        depth = _decode_depth(video, ts, _depth_params(info["features"][key].get("info") or {}))
+        out[schema.DEPTH] = depth.reshape(n, size, size, 1).astype(np.float32)
+    mask = info["features"].get(schema.FLOW_MASK)
+    if mask is not None and mask["dtype"] != features[schema.FLOW_MASK]["dtype"]:
+        out[schema.FLOW_MASK] = column_to_numpy(table.column(schema.FLOW_MASK)).reshape(n, size, size, 1) != 0
     return out
 
 

@@ -1,11 +1,16 @@
 """The dataset schema: LeRobot v3.0 features of a vt collection, as data.
 
 Conventions (LeRobot's where it has them):
-- `observation.images.front` RGB video, `observation.images.front_depth` depth
-  map (metres, LeRobot's 12-bit log-quantized depth video), `observation.state`
-  proprioception, `observation.force_torque` the F/T window, `action` the
-  commanded displacement, `next.reward` / `next.done` / `next.success` for the
-  transition from this frame to the next.
+- `observation.images.front` RGB video (the one camera), `observation.depth`
+  the depth map (metres, float32 (H, W, 1), exact, in the parquet data),
+  `observation.state` proprioception, `observation.force_torque` the F/T window,
+  `action` the commanded displacement, `next.reward` / `next.done` /
+  `next.success` for the transition from this frame to the next.
+- Depth is not a video: LeRobot turns every video or image feature into a camera
+  input, and its vision policies (ACT, diffusion) feed each camera to an RGB
+  backbone, which a 1-channel depth camera crashes. As an array it is an
+  observation that stock policies carry and normalize but do not feed to the
+  backbone; vt's loader and models read it as before.
 - `label.*`: automatic self-supervision targets (kept out of `observation.*`,
   which stock LeRobot policies would treat as inputs).
 - `truth.*`: the simulator's ground truth, for analysis and for reporting how
@@ -24,7 +29,10 @@ from vtdata.cell.shapes import PEG_SHAPES
 FPS = 20
 CAMERA = "front"
 RGB = f"observation.images.{CAMERA}"
-DEPTH = f"observation.images.{CAMERA}_depth"
+DEPTH = "observation.depth"
+# vt collections made before depth moved out of the cameras: a 1-channel depth video that stock LeRobot
+# vision policies took for an RGB camera. `vt label OLD --out NEW` rewrites such a dataset in this layout.
+LEGACY_DEPTH = f"observation.images.{CAMERA}_depth"
 STATE = "observation.state"
 FORCE_TORQUE = "observation.force_torque"
 TACTILE = "observation.tactile"  # only in collections made with tactile pads (CollectConfig.tactile)
@@ -57,14 +65,28 @@ def task_sentence(peg: str) -> str:
     return f"Insert {article} {peg} peg into the matching hole in the box."
 
 
-# Written by vt itself rather than through lerobot's writer (its per-row embedding pass costs
-# about 9 ms a frame for a 128 x 128 x 2 field): see vtdata.merge.
-DENSE_LABELS = (FLOW, FLOW_MASK)
+# The per-pixel arrays, written by vt itself rather than through lerobot's writer (its per-row embedding
+# pass costs about 9 ms a frame for a 128 x 128 x 2 field): see vtdata.merge.
+DENSE_COLUMNS = (DEPTH, FLOW, FLOW_MASK)
 
 
 def shard_features(image_size: int, tactile_size: tuple[int, int] | None = None) -> dict[str, dict]:
-    """The features a collection worker writes through lerobot: all but DENSE_LABELS."""
-    return {k: v for k, v in features(image_size, tactile_size).items() if k not in DENSE_LABELS}
+    """The features a collection worker writes through lerobot: all but DENSE_COLUMNS."""
+    return {k: v for k, v in features(image_size, tactile_size).items() if k not in DENSE_COLUMNS}
+
+
+def stock_load(spec: dict) -> tuple[str, tuple]:
+    """(dtype, shape) of a feature in an item of stock ``LeRobotDataset`` (lerobot 0.6.1): cameras come back
+    float32 (channels, height, width) in [0, 1]; a shape-(1,) feature as a 0-d tensor (LeRobot stores it as
+    a scalar); integers of other widths as int64, float16/float64 as float32; the rest as declared."""
+    dtype, shape = spec["dtype"], tuple(spec["shape"])
+    if dtype in ("video", "image"):
+        return "float32", (shape[2], shape[0], shape[1])
+    if dtype in ("uint8", "int8", "int16", "int32", "uint16", "uint32", "int64"):
+        dtype = "int64"
+    elif dtype in ("float16", "float64"):
+        dtype = "float32"
+    return dtype, (() if shape == (1,) else shape)
 
 
 def tactile_feature(tactile_size: tuple[int, int]) -> dict:
@@ -99,9 +121,10 @@ def _features(image_size: int) -> dict[str, dict]:
     return {
         RGB: {"dtype": "video", "shape": (s, s, 3), "names": ["height", "width", "channels"],
               "description": "fixed camera 'front', RGB"},
-        DEPTH: {"dtype": "video", "shape": (s, s, 1), "names": ["height", "width", "channels"],
-                "info": {"is_depth_map": True},
-                "description": "fixed camera 'front', depth along the optical axis (m), at most 3 m"},
+        DEPTH: {"dtype": "float32", "shape": (s, s, 1), "names": ["height", "width", "channels"],
+                "description": "fixed camera 'front', depth along the optical axis (m, as rendered), at most "
+                               "3 m (the sky); an array, not a camera, so stock vision policies do not take it "
+                               "for RGB"},
         STATE: {"dtype": "float32", "shape": (PROPRIO_DIM,), "names": STATE_NAMES,
                 "description": "peg tip, world frame: position (m), linear velocity (m/s), orientation "
                                "quaternion (w, x, y, z), angular velocity (rad/s)"},
@@ -120,8 +143,8 @@ def _features(image_size: int) -> dict[str, dict]:
         FLOW: {"dtype": "float32", "shape": (s, s, 2), "names": ["height", "width", "uv"],
                "description": "optical flow from this frame to the next caused by the action, from kinematics "
                               "(pixels: columns right, rows down)"},
-        FLOW_MASK: {"dtype": "uint8", "shape": (s, s, 1), "names": ["height", "width", "valid"],
-                    "description": "1 where the flow is defined (not occluded at t+1, stays in the image)"},
+        FLOW_MASK: {"dtype": "bool", "shape": (s, s, 1), "names": ["height", "width", "valid"],
+                    "description": "true where the flow is defined (not occluded at t+1, stays in the image)"},
         CONTACT_NEXT: {"dtype": "bool", "shape": (1,), "names": None,
                        "description": "contact in the next control cycle, detected from the F/T stream"},
         PARTNER: {"dtype": "int64", "shape": (1,), "names": None,

@@ -202,9 +202,15 @@ def content_hash(directory: str | os.PathLike) -> str:
 
 # --- is this a LeRobot dataset? ---------------------------------------------------------------
 def read_info(directory: str | os.PathLike) -> dict[str, Any]:
+    """meta/info.json, with vt's provenance block from meta/vt.json (if any) under "vt" (older vt datasets
+    kept it in info.json itself, which makes lerobot warn about an unknown field)."""
     path = Path(directory) / "meta" / "info.json"
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        info = json.loads(path.read_text(encoding="utf-8"))
+        vt_path = path.with_name("vt.json")
+        if isinstance(info, dict) and vt_path.is_file():
+            info["vt"] = json.loads(vt_path.read_text(encoding="utf-8"))
+        return info
     except FileNotFoundError:
         raise NotALeRobotDatasetError(f"{directory} is not a LeRobot dataset: no meta/info.json") from None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:

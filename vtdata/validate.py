@@ -434,8 +434,18 @@ def _open_with_lerobot(root: Path, info: dict) -> str:
             raise ValueError(f"it sees {n} frames and {ds.num_episodes} episodes, info.json says "
                              f"{info['total_frames']} and {info['total_episodes']}")
         shape = None
+        declared = {k: f for k, f in info["features"].items() if isinstance(f, dict) and "shape" in f}
         for i in sorted({0, n - 1}):
             item = ds[i]
+            wrong = []
+            for key, spec in declared.items():
+                if key in item and hasattr(item[key], "dtype"):
+                    dtype, want = schema.stock_load(spec)
+                    have = (str(item[key].dtype).removeprefix("torch."), tuple(item[key].shape))
+                    if have != (dtype, want):
+                        wrong.append(f"{key} loads as {have[0]} {have[1]}, info.json implies {dtype} {want}")
+            if wrong:
+                raise ValueError("; ".join(wrong))
             if schema.RGB in item:
                 rgb = item[schema.RGB]
                 shape = tuple(rgb.shape)
@@ -470,6 +480,9 @@ def _schema(ctx: _Context) -> Check:
             missing.append(key)
     if missing:
         problems.append(f"missing from info.json: {', '.join(missing)}")
+    if schema.DEPTH in missing and schema.LEGACY_DEPTH in found:
+        problems.append(f"depth is the video {schema.LEGACY_DEPTH} of an older vt layout (stock LeRobot policies "
+                        f"take it for an RGB camera): rewrite the dataset with `vt label DIR --out NEW_DIR`")
     problems += wrong
 
     # The data files hold every non-video feature as a column with the right element type.
