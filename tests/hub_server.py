@@ -6,17 +6,50 @@ use, for dataset (and model) repos:
 
     POST /api/repos/create                               create a repo (409 + url if it exists)
     POST /api/validate-yaml                              check README.md front matter (create_commit calls it)
-    POST /api/{type}s/{owner}/{name}/preupload/{rev}     answers uploadMode "regular" for every file
-    POST /api/{type}s/{owner}/{name}/commit/{rev}        NDJSON: header, file (base64), deletedFile, deletedFolder
+    POST /api/{type}s/{owner}/{name}/preupload/{rev}     "lfs" for files .gitattributes sends to LFS, binary
+                                                         files and files over 10 MiB, as the Hub; else "regular"
+    POST /api/{type}s/{owner}/{name}/commit/{rev}        NDJSON: header, file (base64), lfsFile (a pointer to an
+                                                         uploaded object), deletedFile, deletedFolder
     GET  /api/{type}s/{owner}/{name}/refs                branches and tags
     POST /api/{type}s/{owner}/{name}/tag/{rev}           create a tag (409 if it exists)
     GET  /api/{type}s/{owner}/{name}[/revision/{rev}]    repo info: sha of the revision, siblings
-    GET  /api/{type}s/{owner}/{name}/tree/{rev}[/{path}] file listing (recursive=...)
-    HEAD/GET /[{type}s/]{owner}/{name}/resolve/{rev}/{path}   file metadata / bytes at a revision
+    GET  /api/{type}s/{owner}/{name}/tree/{rev}[/{path}] file listing (recursive=...), with lfs / xetHash
+    HEAD/GET /[{type}s/]{owner}/{name}/resolve/{rev}/{path}   file metadata / bytes at a revision; for a large
+                                                         file X-Linked-Size / X-Linked-Etag (sha256), and the
+                                                         Xet hash with its token route (X-Xet-Hash, Link xet-auth)
 
-Repos live in memory as git-like commits: each commit is an immutable snapshot (path -> bytes) with a
-40-hex sha and a parent; branches and tags point at commits. Errors carry the X-Error-Code headers
-(RepoNotFound, RevisionNotFound, EntryNotFound) that huggingface_hub maps to its exception classes.
+Large files take the path huggingface_hub picks for them. With hf_xet installed (a dependency of
+huggingface_hub 1.x on x86_64 and arm64) that is Xet, whatever the server says: the client asks for a token,
+chunks and compresses the files itself into xorbs, uploads them and a shard that says how each file is made
+of xorb chunk ranges, then commits lfsFile pointers (sha256, size); a download asks for a read token and the
+file's reconstruction, then fetches the xorb byte ranges. Without hf_xet (or with HF_HUB_DISABLE_XET=1) it is
+git LFS: the batch API, a PUT of each object, a verify call, the same lfsFile pointers. Both are served:
+
+    GET  /api/{type}s/{owner}/{name}/xet-{read|write}-token/{rev}   casUrl, accessToken, exp (JSON, and as
+                                                         X-Xet-Cas-Url, X-Xet-Access-Token, X-Xet-Token-Expiration)
+    GET  /cas/v1/chunks/{prefix}/{hash}                  global dedupe: 404, nothing to dedupe against
+    POST /cas/v1/xorb-grants/default/{hash}              an upload grant (201 {id, method, url, headers}; 200 if
+                                                         the xorb exists), for a length and CRC-64/NVME
+    PUT  /cas/grant-uploads/{id}                         the xorb's bytes (length and checksum checked)
+    POST /cas/v1/xorb-commits/default/{hash}/grant/{id}  store the granted xorb (404: nothing was uploaded)
+    POST /cas/v1/xorbs/default/{hash}                    the older direct upload (clients fall back to it)
+    POST /v1/telemetry                                   hf_xet's transfer reports (kept, 204)
+    POST /cas/v2/shards, /cas/v1/shards                  register the files a shard describes; each file is
+                                                         rebuilt from its xorbs (LZ4 / byte-grouped LZ4 chunks)
+                                                         and must match the sha256 the shard records
+    GET  /cas/v2/reconstructions/{file}, /cas/v1/...     terms and the xorb byte ranges to fetch (Range: aware)
+    GET  /cas/fetch/{xorb}                               those byte ranges (206, multipart/byteranges for several)
+    POST /{prefix}{owner}/{name}.git/info/lfs/objects/batch   LFS: upload actions (none for a known object)
+    PUT  /lfs/objects/{oid}, POST /lfs/verify/{oid}      the object's bytes (sha256 checked) and its verify
+
+A file committed through either path is kept once, by sha256, and downloads through either: a client with
+hf_xet fetches a Xet-backed file through the reconstruction API, one without gets the bytes from resolve.
+
+Repos live in memory as git-like commits: each commit is an immutable snapshot (path -> bytes, or an
+LfsFile pointer) with a 40-hex sha and a parent; branches and tags point at commits. Errors carry the
+X-Error-Code headers (RepoNotFound, RevisionNotFound, EntryNotFound) that huggingface_hub maps to its
+exception classes. Every request is logged (method, path) in ``state.requests``, so that a test can assert
+which path a transfer took.
 
 The server binds 127.0.0.1 on a free port, serves from a daemon thread, and stops by itself after
 ``lifetime_s`` seconds (or when the ``with`` block / the test fixture ends).
@@ -25,12 +58,15 @@ The server binds 127.0.0.1 on a free port, serves from a daemon thread, and stop
 from __future__ import annotations
 
 import base64
+import fnmatch
 import hashlib
 import ipaddress
 import json
 import socket
+import struct
 import threading
 import time
+import uuid
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from urllib.parse import parse_qs, unquote, urlsplit
@@ -38,7 +74,207 @@ from urllib.parse import parse_qs, unquote, urlsplit
 MAX_BODY = 256 * 1024 * 1024
 REPO_TYPES = {"datasets": "dataset", "models": "model", "spaces": "space"}
 URL_PREFIX = {"dataset": "datasets/", "model": "", "space": "spaces/"}
-GITATTRIBUTES = b"*.parquet filter=lfs diff=lfs merge=lfs -text\n*.mp4 filter=lfs diff=lfs merge=lfs -text\n"
+# The large-file patterns of a new repo (a subset of the Hub's default .gitattributes).
+LFS_PATTERNS = ("*.parquet", "*.arrow", "*.mp4", "*.safetensors", "*.pt", "*.pth", "*.bin", "*.ckpt", "*.npy",
+                "*.npz", "*.pkl", "*.zip", "*.tar", "*.gz", "*.png", "*.jpg", "*.jpeg", "*.zst")
+GITATTRIBUTES = "".join(f"{p} filter=lfs diff=lfs merge=lfs -text\n" for p in LFS_PATTERNS).encode()
+LFS_SIZE_LIMIT = 10 * 1024 * 1024  # the Hub refuses regular (non-LFS) files over 10 MiB
+XET_TOKEN_LIFETIME_S = 3600
+
+
+@dataclass(frozen=True)
+class LfsFile:
+    """A file of a commit stored as a large file: the git LFS pointer (sha256, size) and, when it came
+    through Xet, the Xet file hash (API hex) that its reconstruction is found by."""
+
+    sha256: str
+    size: int
+    xet_hash: str | None = None
+
+    def pointer(self) -> bytes:
+        return (f"version https://git-lfs.github.com/spec/v1\noid sha256:{self.sha256}\nsize {self.size}\n"
+                ).encode()
+
+
+def blob_size(blob) -> int:
+    return blob.size if isinstance(blob, LfsFile) else len(blob)
+
+
+def blob_oid(blob) -> str:
+    """The git blob sha of a file as git stores it (an LFS file: its pointer)."""
+    return git_blob_sha(blob.pointer() if isinstance(blob, LfsFile) else blob)
+
+
+# --- Xet objects (https://huggingface.co/docs/xet): hashes, LZ4 frames, xorbs, shards ----------------------
+def xet_hex(raw: bytes) -> str:
+    """A 32-byte Xet hash as the API writes it: each 8-byte word as a little-endian u64 in hex."""
+    return "".join(f"{int.from_bytes(raw[i:i + 8], 'little'):016x}" for i in range(0, 32, 8))
+
+
+def _crc64_nvme_table() -> list[int]:
+    table = []
+    for byte in range(256):
+        crc = byte
+        for _ in range(8):
+            crc = (crc >> 1) ^ 0x9A6C9329AC4BC9B5 if crc & 1 else crc >> 1  # 0xAD93D23594C93659 reflected
+        table.append(crc)
+    return table
+
+
+_CRC64_NVME = _crc64_nvme_table()
+
+
+def crc64_nvme(data: bytes) -> int:
+    """CRC-64/NVME (the checksum an Xet upload grant is asked for): reflected, init and xorout all ones."""
+    crc, table = 0xFFFFFFFFFFFFFFFF, _CRC64_NVME
+    for byte in data:
+        crc = table[(crc ^ byte) & 0xFF] ^ (crc >> 8)
+    return crc ^ 0xFFFFFFFFFFFFFFFF
+
+
+def lz4_frame_decompress(data: bytes) -> bytes:
+    """Decode one LZ4 frame (the format lz4_flex's FrameEncoder writes): header, blocks, end mark."""
+    if len(data) < 7 or int.from_bytes(data[:4], "little") != 0x184D2204:
+        raise ValueError("not an LZ4 frame")
+    flg = data[4]
+    block_checksums, has_size, content_checksum, has_dict = flg & 0x10, flg & 0x08, flg & 0x04, flg & 0x01
+    pos = 6 + (8 if has_size else 0) + (4 if has_dict else 0) + 1  # FLG, BD, [size], [dict id], header checksum
+    out = bytearray()
+    while True:
+        size = int.from_bytes(data[pos:pos + 4], "little")
+        pos += 4
+        if size == 0:
+            break
+        block = data[pos:pos + (size & 0x7FFFFFFF)]
+        pos += size & 0x7FFFFFFF
+        if size & 0x80000000:
+            out += block  # stored uncompressed
+        else:
+            _lz4_block(block, out)  # matches may reach into earlier blocks (linked mode): one output buffer
+        if block_checksums:
+            pos += 4
+    if content_checksum:
+        pos += 4
+    return bytes(out)
+
+
+def _lz4_block(src: bytes, out: bytearray) -> None:
+    i, n = 0, len(src)
+    while i < n:
+        token = src[i]
+        i += 1
+        length = token >> 4
+        if length == 15:
+            while True:
+                b = src[i]
+                i += 1
+                length += b
+                if b != 255:
+                    break
+        out += src[i:i + length]
+        i += length
+        if i >= n:  # the last sequence holds literals only
+            break
+        offset = src[i] | (src[i + 1] << 8)
+        i += 2
+        match = token & 15
+        if match == 15:
+            while True:
+                b = src[i]
+                i += 1
+                match += b
+                if b != 255:
+                    break
+        match += 4
+        start = len(out) - offset
+        if offset <= 0 or start < 0:
+            raise ValueError("LZ4 match before the start of the output")
+        if match <= offset:
+            out += out[start:start + match]
+        else:  # overlapping: the last `offset` bytes repeat
+            pattern = bytes(out[start:])
+            out += (pattern * (match // offset + 1))[:match]
+
+
+def xorb_chunks(xorb: bytes) -> list[tuple[int, int, int, int]]:
+    """(byte start, byte end, compression, uncompressed size) of each chunk of a serialized xorb: 8-byte chunk
+    headers (version 0, compressed size u24, scheme u8, uncompressed size u24), then the data; the footer
+    (XETBLOB ident ... its length as the last u32) is left out."""
+    end = len(xorb)
+    if end >= 4:
+        info_length = int.from_bytes(xorb[-4:], "little")
+        footer = end - 4 - info_length
+        if 0 <= footer and xorb[footer:footer + 7] == b"XETBLOB":
+            end = footer
+    chunks, pos = [], 0
+    while pos < end:
+        if end - pos < 8 or xorb[pos] != 0:
+            raise ValueError(f"bad xorb chunk header at byte {pos}")
+        compressed = int.from_bytes(xorb[pos + 1:pos + 4], "little")
+        scheme = xorb[pos + 4]
+        uncompressed = int.from_bytes(xorb[pos + 5:pos + 8], "little")
+        chunks.append((pos, pos + 8 + compressed, scheme, uncompressed))
+        pos += 8 + compressed
+    return chunks
+
+
+def xorb_chunk_data(xorb: bytes, chunk: tuple[int, int, int, int]) -> bytes:
+    """The uncompressed bytes of one chunk (schemes: 0 none, 1 LZ4, 2 byte-grouped-by-4 then LZ4)."""
+    start, end, scheme, size = chunk
+    body = xorb[start + 8:end]
+    if scheme == 0:
+        data = body
+    elif scheme == 1:
+        data = lz4_frame_decompress(body)
+    elif scheme == 2:
+        grouped = lz4_frame_decompress(body)
+        out, pos = bytearray(len(grouped)), 0
+        for g in range(4):  # group g holds bytes g, g + 4, g + 8, ...
+            count = len(range(g, len(grouped), 4))
+            out[g::4] = grouped[pos:pos + count]
+            pos += count
+        data = bytes(out)
+    else:
+        raise ValueError(f"unknown chunk compression scheme {scheme}")
+    if len(data) != size:
+        raise ValueError(f"chunk unpacks to {len(data)} bytes, its header says {size}")
+    return data
+
+
+SHARD_FILE_VERIFICATION = 1 << 31
+SHARD_FILE_METADATA_EXT = 1 << 30
+
+
+def shard_files(shard: bytes) -> list[dict]:
+    """The files a shard's File Info section describes: {hash (API hex), sha256 (hex or None), terms: [(xorb
+    hash, chunk start, chunk end, unpacked bytes)]}, read up to the bookend."""
+    if len(shard) < 48 or struct.unpack_from("<Q", shard, 32)[0] != 2:
+        raise ValueError("not a version-2 MDB shard")
+    files, pos = [], 48
+    while True:
+        if pos + 48 > len(shard):
+            raise ValueError("shard ends inside its File Info section")
+        file_hash = shard[pos:pos + 32]
+        flags, count = struct.unpack_from("<II", shard, pos + 32)
+        pos += 48
+        if file_hash == b"\xff" * 32:
+            break
+        terms = []
+        for _ in range(count):
+            xorb = shard[pos:pos + 32]
+            _, unpacked, first, last = struct.unpack_from("<IIII", shard, pos + 32)
+            terms.append((xet_hex(xorb), first, last, unpacked))
+            pos += 48
+        if flags & SHARD_FILE_VERIFICATION:
+            pos += 48 * count
+        sha256 = None
+        if flags & SHARD_FILE_METADATA_EXT:
+            sha256 = xet_hex(shard[pos:pos + 32])  # stored as a Xet hash: the same word order
+            pos += 48
+        files.append({"hash": xet_hex(file_hash), "sha256": sha256, "terms": terms})
+    return files
+
+
 
 
 def git_blob_sha(data: bytes) -> str:
@@ -50,7 +286,7 @@ class Commit:
     sha: str
     parent: str | None
     message: str
-    files: dict  # path -> bytes (never mutated once the commit exists)
+    files: dict  # path -> bytes, or an LfsFile (never mutated once the commit exists)
     created: float
 
 
@@ -94,6 +330,16 @@ class HubState:
         self.unhandled: list[tuple[str, str]] = []
         self._counter = 0
         self.fail_next: dict[str, int] = {}  # route name -> status code to answer once (fault injection)
+        # large-file storage, shared by all repos as the Hub's is: objects by sha256 (LFS uploads and files
+        # rebuilt from Xet), xorbs by hash, Xet files by file hash (their terms), and sha256 -> Xet file hash
+        self.objects: dict[str, bytes] = {}
+        self.xorbs: dict[str, bytes] = {}
+        self.xet_files: dict[str, dict] = {}
+        self.xet_by_sha256: dict[str, str] = {}
+        self.tokens: dict[str, str] = {}  # Xet access token -> "read" | "write"
+        self.grants: dict[str, dict] = {}  # Xet upload grant id -> {xorb, length, checksum, data}
+        self.telemetry: list[bytes] = []  # what hf_xet reports about its transfers
+        self.errors: list[tuple[str, str, int, str]] = []  # (method, path, status, message) of each error answer
 
     def new_sha(self, *parts: str) -> str:
         self._counter += 1
@@ -183,8 +429,13 @@ def _tree(commit: Commit, path: str, recursive: bool) -> list[dict]:
             entries.setdefault(folder, {"type": "directory", "path": folder,
                                         "oid": hashlib.sha1(folder.encode()).hexdigest(), "size": 0})
         if recursive or len(parts) == 1:
-            data = commit.files[file_path]
-            entries[file_path] = {"type": "file", "path": file_path, "size": len(data), "oid": git_blob_sha(data)}
+            blob = commit.files[file_path]
+            entry = {"type": "file", "path": file_path, "size": blob_size(blob), "oid": blob_oid(blob)}
+            if isinstance(blob, LfsFile):
+                entry["lfs"] = {"oid": blob.sha256, "size": blob.size, "pointerSize": len(blob.pointer())}
+                if blob.xet_hash:
+                    entry["xetHash"] = blob.xet_hash
+            entries[file_path] = entry
     return [entries[k] for k in sorted(entries)]
 
 
@@ -212,6 +463,7 @@ class _Handler(BaseHTTPRequestHandler):
         pass
 
     def _body(self) -> bytes:
+        self._body_read = True
         length = int(self.headers.get("Content-Length") or 0)
         if length > MAX_BODY:
             raise HubError(413, f"request body of {length} bytes is over the {MAX_BODY} byte limit")
@@ -251,6 +503,8 @@ class _Handler(BaseHTTPRequestHandler):
             self.wfile.write(data)
 
     def _error(self, exc: HubError, head_only: bool = False) -> None:
+        with self.state.lock:
+            self.state.errors.append((self.command, urlsplit(self.path).path, exc.status, exc.message))
         headers = {"X-Error-Message": exc.message.encode("ascii", "replace").decode()}
         if exc.code:
             headers["X-Error-Code"] = exc.code
@@ -263,10 +517,22 @@ class _Handler(BaseHTTPRequestHandler):
         with self.state.lock:
             self.state.requests.append((method, split.path))
         head_only = method == "HEAD"
+        self._body_read = False
         try:
             if method in ("GET", "HEAD") and raw_parts and raw_parts[0] != "api" and "resolve" in raw_parts[2:4]:
                 self._resolve(raw_parts, head_only, method)
                 return
+            if method == "POST" and split.path == "/v1/telemetry":
+                body = self._body()
+                with self.state.lock:
+                    self.state.telemetry.append(body)
+                return self._send(204)
+            if raw_parts and raw_parts[0] == "cas":
+                return self._cas(method, [unquote(p) for p in raw_parts[1:]])
+            if raw_parts and raw_parts[0] == "lfs":
+                return self._lfs_object(method, [unquote(p) for p in raw_parts[1:]])
+            if method == "POST" and split.path.endswith(".git/info/lfs/objects/batch"):
+                return self._lfs_batch(split.path)
             if not raw_parts or raw_parts[0] != "api":
                 raise HubError(404, f"no route for {method} {split.path}")
             parts = [unquote(p) for p in raw_parts[1:]]
@@ -296,14 +562,27 @@ class _Handler(BaseHTTPRequestHandler):
                     return self._commit(repo_type, repo_id, rest[1])
                 if method == "POST" and rest[0] == "tag" and len(rest) == 2:
                     return self._create_tag(repo_type, repo_id, rest[1])
+                if method == "GET" and rest[0] in ("xet-read-token", "xet-write-token") and len(rest) >= 2:
+                    return self._xet_token(repo_type, repo_id, rest[0].split("-")[1], unquote("/".join(raw_rest[1:])))
             raise HubError(404, f"no route for {method} {split.path}")
         except HubError as exc:
             if exc.message.startswith("no route"):
                 with self.state.lock:
                     self.state.unhandled.append((method, split.path))
+            self._drain()
             self._error(exc, head_only=head_only)
         except Exception as exc:  # a bug here must show up as a 500, not a hung client
+            self._drain()
             self._error(HubError(500, f"loopback hub error: {type(exc).__name__}: {exc}"), head_only=head_only)
+
+    def _drain(self) -> None:
+        """Read a request body an error left unread: on a kept-alive connection it would be taken for the
+        next request."""
+        if not self._body_read:
+            try:
+                self._body()
+            except HubError:
+                self.close_connection = True
 
     def do_GET(self):  # noqa: N802
         self._dispatch("GET")
@@ -400,7 +679,14 @@ class _Handler(BaseHTTPRequestHandler):
             repo = self.state.repo(repo_type, repo_id)
             if revision not in repo.branches:
                 raise HubError(404, f"Invalid rev id: {revision}", "RevisionNotFound")
-        files = [{"path": f["path"], "uploadMode": "regular", "shouldIgnore": False} for f in body.get("files", [])]
+            patterns = _lfs_patterns(repo.commits[repo.branches[revision]].files.get(".gitattributes", b""))
+        files = []
+        for f in body.get("files", []):
+            sample = base64.b64decode(f.get("sample") or "")
+            large = (any(fnmatch.fnmatch(f["path"], pat) or fnmatch.fnmatch(f["path"].rsplit("/", 1)[-1], pat)
+                         for pat in patterns)
+                     or int(f.get("size") or 0) > LFS_SIZE_LIMIT or b"\0" in sample)
+            files.append({"path": f["path"], "uploadMode": "lfs" if large else "regular", "shouldIgnore": False})
         self._send(200, {"files": files, "commitOid": repo.branches[revision]})
 
     def _commit(self, repo_type: str, repo_id: str, revision: str) -> None:
@@ -426,7 +712,17 @@ class _Handler(BaseHTTPRequestHandler):
             elif key in ("deletedFile", "deletedFolder"):
                 deletions.append((value["path"], key == "deletedFolder"))
             elif key == "lfsFile":
-                raise HubError(400, "this loopback hub takes regular files only (preupload said 'regular')")
+                if value.get("algo", "sha256") != "sha256":
+                    raise HubError(400, f"unsupported LFS hash {value.get('algo')!r}")
+                oid = value.get("oid", "")
+                with self.state.lock:
+                    data = self.state.objects.get(oid)
+                    xet_hash = self.state.xet_by_sha256.get(oid)
+                if data is None:  # as the Hub: a pointer to an object nobody uploaded is refused
+                    raise HubError(422, f"LFS object {oid} of {value.get('path')!r} was never uploaded")
+                if value.get("size") is not None and int(value["size"]) != len(data):
+                    raise HubError(422, f"LFS object {oid} has {len(data)} bytes, the commit says {value['size']}")
+                additions[value["path"]] = LfsFile(oid, len(data), xet_hash)
             else:
                 raise HubError(400, f"unknown commit operation {key!r}")
         if header is None:
@@ -476,12 +772,21 @@ class _Handler(BaseHTTPRequestHandler):
             if commit is None:
                 raise HubError(404, f"Invalid rev id: {revision}", "RevisionNotFound")
             data = commit.files.get(filename)
+            lfs = data if isinstance(data, LfsFile) else None
+            if lfs is not None:
+                data = self.state.objects[lfs.sha256]
         if data is None:
             exc = HubError(404, f"Entry not found: {filename}", "EntryNotFound")
             headers = {"X-Error-Code": "EntryNotFound", "X-Error-Message": exc.message, "X-Repo-Commit": commit.sha}
             self._send(404, {"error": exc.message}, headers=headers, head_only=head_only)
             return
         headers = {"X-Repo-Commit": commit.sha, "ETag": f'"{git_blob_sha(data)}"', "Accept-Ranges": "bytes"}
+        if lfs is not None:  # what the Hub sends for a large file: its sha256 and size, and where Xet finds it
+            headers.update({"ETag": f'"{lfs.sha256}"', "X-Linked-Etag": f'"{lfs.sha256}"',
+                            "X-Linked-Size": str(lfs.size)})
+            if lfs.xet_hash:
+                token_url = f"{self.base_url}/api/{repo_type}s/{repo_id}/xet-read-token/{commit.sha}"
+                headers.update({"X-Xet-Hash": lfs.xet_hash, "Link": f'<{token_url}>; rel="xet-auth"'})
         status = 200
         range_header = self.headers.get("Range")
         if range_header and range_header.startswith("bytes=") and not head_only:
@@ -492,6 +797,246 @@ class _Handler(BaseHTTPRequestHandler):
             data = data[start:end + 1]
             status = 206
         self._send(status, headers=headers, raw=data, head_only=head_only, content_type="application/octet-stream")
+
+    # --- large files: Xet (token, CAS) and git LFS ---
+    def _xet_token(self, repo_type: str, repo_id: str, scope: str, revision: str) -> None:
+        self._maybe_fail("xet_token")
+        with self.state.lock:
+            repo = self.state.repo(repo_type, repo_id)
+            if repo.resolve(revision) is None and revision not in repo.branches:
+                raise HubError(404, f"Invalid rev id: {revision}", "RevisionNotFound")
+            token = f"xet_{scope}_{uuid.uuid4().hex}"
+            self.state.tokens[token] = scope
+        expires = int(time.time()) + XET_TOKEN_LIFETIME_S
+        cas = f"{self.base_url}/cas"
+        # huggingface_hub reads the headers, hf_xet the JSON body: the Hub sends both
+        self._send(200, {"accessToken": token, "exp": expires, "casUrl": cas},
+                   headers={"X-Xet-Cas-Url": cas, "X-Xet-Access-Token": token,
+                            "X-Xet-Token-Expiration": str(expires)})
+
+    def _cas_scope(self, needed: str) -> None:
+        auth = self.headers.get("Authorization", "")
+        token = auth[len("Bearer "):] if auth.startswith("Bearer ") else ""
+        with self.state.lock:
+            scope = self.state.tokens.get(token)
+        if scope is None:
+            raise HubError(401, "no valid Xet access token")
+        if needed == "write" and scope != "write":
+            raise HubError(403, "this Xet token is read-only")
+
+    def _cas(self, method: str, parts: list[str]) -> None:
+        if method == "GET" and len(parts) == 2 and parts[0] == "fetch":
+            return self._cas_fetch(parts[1])  # a signed URL in the real service: no bearer token here either
+        if method == "GET" and len(parts) == 4 and parts[:2] == ["v1", "chunks"]:
+            self._cas_scope("read")  # global deduplication: this CAS offers nothing to deduplicate against
+            raise HubError(404, f"chunk {parts[3]} is not known to global deduplication")
+        if method == "POST" and len(parts) == 4 and parts[:3] == ["v1", "xorb-grants", "default"]:
+            self._cas_scope("write")
+            body = self._json_body()
+            checksum = body.get("checksum") or {}
+            if checksum.get("algo") != "crc64nvme" or not isinstance(body.get("length"), int):
+                raise HubError(400, f"a grant needs a length and a crc64nvme checksum, got {body!r}")
+            with self.state.lock:
+                if parts[3] in self.state.xorbs:
+                    return self._send(200, {})  # nothing to upload
+                grant = uuid.uuid4().hex
+                self.state.grants[grant] = {"xorb": parts[3], "length": body["length"],
+                                            "checksum": int(checksum["value"]), "data": None}
+            return self._send(201, {"id": grant, "method": "PUT", "url": f"{self.base_url}/cas/grant-uploads/{grant}",
+                                    "headers": {"Content-Type": "application/octet-stream"}})
+        if method == "PUT" and len(parts) == 2 and parts[0] == "grant-uploads":  # the grant authorizes it
+            self._maybe_fail("xorb")
+            body = self._body()
+            with self.state.lock:
+                grant = self.state.grants.get(parts[1])
+            if grant is None:
+                raise HubError(403, "no such upload grant")
+            if len(body) != grant["length"] or crc64_nvme(body) != grant["checksum"]:
+                raise HubError(400, "the upload does not have the granted length and checksum")
+            grant["data"] = body
+            return self._send(200, {})
+        if method == "POST" and len(parts) == 6 and parts[:3] == ["v1", "xorb-commits", "default"] \
+                and parts[4] == "grant":
+            self._cas_scope("write")
+            with self.state.lock:
+                grant = self.state.grants.get(parts[5])
+            if grant is None or grant["data"] is None or grant["xorb"] != parts[3]:
+                raise HubError(404, "nothing was uploaded under this grant")
+            return self._store_xorb(parts[3], grant["data"])
+        if method == "POST" and len(parts) == 4 and parts[:3] == ["v1", "xorbs", "default"]:
+            self._cas_scope("write")
+            self._maybe_fail("xorb")
+            return self._store_xorb(parts[3], self._body())
+        if method == "POST" and parts in (["v1", "shards"], ["v2", "shards"]):
+            self._cas_scope("write")
+            self._maybe_fail("shard")
+            self._register_shard(self._body())
+            if parts[0] == "v1":
+                return self._send(200, {"result": 1})
+            events = [{"type": "validating", "verified": 1, "total": 1}, {"type": "committing", "stage": "syncing"},
+                      {"type": "result"}]
+            return self._send(200, raw="".join(json.dumps(e) + "\n" for e in events).encode(),
+                              content_type="application/x-ndjson")
+        if method == "GET" and len(parts) == 3 and parts[0] in ("v1", "v2") and parts[1] == "reconstructions":
+            self._cas_scope("read")
+            return self._reconstruction(parts[0], parts[2])
+        raise HubError(404, f"no route for {method} /cas/{'/'.join(parts)}")
+
+    def _store_xorb(self, xorb_hash: str, body: bytes) -> None:
+        try:
+            xorb_chunks(body)
+        except ValueError as exc:
+            raise HubError(400, f"malformed xorb {xorb_hash}: {exc}") from None
+        with self.state.lock:
+            inserted = xorb_hash not in self.state.xorbs
+            self.state.xorbs.setdefault(xorb_hash, body)
+        self._send(200, {"was_inserted": inserted})
+
+    def _register_shard(self, shard: bytes) -> None:
+        """Rebuild every file the shard describes from the uploaded xorbs and keep it by its sha256."""
+        try:
+            files = shard_files(shard)
+        except (ValueError, struct.error) as exc:
+            raise HubError(400, f"malformed shard: {exc}") from None
+        for f in files:
+            if f["sha256"] is None:
+                raise HubError(400, "a shard for a git repo must give each file's sha256 (metadata extension)")
+            data = bytearray()
+            with self.state.lock:
+                for xorb_hash, first, last, unpacked in f["terms"]:
+                    xorb = self.state.xorbs.get(xorb_hash)
+                    if xorb is None:
+                        raise HubError(400, f"the shard references xorb {xorb_hash}, which was not uploaded")
+                    chunks = xorb_chunks(xorb)
+                    if not 0 <= first < last <= len(chunks):
+                        raise HubError(400, f"chunks {first}..{last} of xorb {xorb_hash}: it has {len(chunks)}")
+                    term = b"".join(xorb_chunk_data(xorb, c) for c in chunks[first:last])
+                    if len(term) != unpacked:
+                        raise HubError(400, f"a term of xorb {xorb_hash} unpacks to {len(term)} bytes, not {unpacked}")
+                    data += term
+            if hashlib.sha256(data).hexdigest() != f["sha256"]:
+                raise HubError(400, f"file {f['hash']} does not rebuild to its sha256 {f['sha256']}")
+            with self.state.lock:
+                self.state.objects.setdefault(f["sha256"], bytes(data))
+                self.state.xet_files[f["hash"]] = {"terms": f["terms"], "size": len(data)}
+                self.state.xet_by_sha256[f["sha256"]] = f["hash"]
+
+    def _reconstruction(self, version: str, file_hash: str) -> None:
+        with self.state.lock:
+            entry = self.state.xet_files.get(file_hash)
+            if entry is None:
+                raise HubError(404, f"file {file_hash} is not known")
+            pieces = []  # (xorb hash, its chunks, first, last) of each term
+            for xorb_hash, first, last, _ in entry["terms"]:
+                pieces.append((xorb_hash, xorb_chunks(self.state.xorbs[xorb_hash]), first, last))
+        size = entry["size"]
+        start, end = 0, size - 1
+        range_header = self.headers.get("Range")
+        if range_header and range_header.startswith("bytes="):
+            first_text, _, last_text = range_header[len("bytes="):].partition("-")
+            start = int(first_text or 0)
+            end = min(int(last_text), size - 1) if last_text else size - 1
+            if start >= size:
+                raise HubError(416, f"range start {start} is past the end of the file ({size} bytes)")
+        terms, spans, offset, position = [], {}, None, 0
+        for xorb_hash, chunks, first, last in pieces:  # keep the chunks that overlap [start, end]
+            lo = hi = None
+            for index in range(first, last):
+                length = chunks[index][3]
+                if position + length > start and position <= end:
+                    if lo is None:
+                        lo = index
+                        if offset is None:
+                            offset = start - position
+                    hi = index + 1
+                position += length
+            if lo is None:
+                continue
+            terms.append({"hash": xorb_hash, "unpacked_length": sum(chunks[i][3] for i in range(lo, hi)),
+                          "range": {"start": lo, "end": hi}})
+            spans.setdefault(xorb_hash, []).append((lo, hi, chunks[lo][0], chunks[hi - 1][1] - 1))
+        fetch_url = f"{self.base_url}/cas/fetch"
+        if version == "v2":
+            xorbs = {h: [{"url": f"{fetch_url}/{h}", "ranges": [
+                {"chunks": {"start": lo, "end": hi}, "bytes": {"start": b0, "end": b1}} for lo, hi, b0, b1 in sorted(v)]}]
+                for h, v in spans.items()}
+            payload = {"offset_into_first_range": offset or 0, "terms": terms, "xorbs": xorbs}
+        else:
+            payload = {"offset_into_first_range": offset or 0, "terms": terms, "fetch_info": {
+                h: [{"range": {"start": lo, "end": hi}, "url": f"{fetch_url}/{h}", "url_range": {"start": b0, "end": b1}}
+                    for lo, hi, b0, b1 in sorted(v)] for h, v in spans.items()}}
+        self._send(200, payload)
+
+    def _cas_fetch(self, xorb_hash: str) -> None:
+        with self.state.lock:
+            xorb = self.state.xorbs.get(xorb_hash)
+        if xorb is None:
+            raise HubError(404, f"xorb {xorb_hash} is not known")
+        header = self.headers.get("Range", "")
+        if not header.startswith("bytes="):
+            return self._send(200, raw=xorb, content_type="application/octet-stream")
+        ranges = []
+        for part in header[len("bytes="):].split(","):
+            a, _, b = part.strip().partition("-")
+            ranges.append((int(a), min(int(b), len(xorb) - 1)))
+        if len(ranges) == 1:
+            a, b = ranges[0]
+            return self._send(206, raw=xorb[a:b + 1], content_type="application/octet-stream",
+                              headers={"Content-Range": f"bytes {a}-{b}/{len(xorb)}"})
+        boundary = uuid.uuid4().hex
+        body = bytearray()
+        for a, b in ranges:
+            body += (f"--{boundary}\r\nContent-Type: application/octet-stream\r\n"
+                     f"Content-Range: bytes {a}-{b}/{len(xorb)}\r\n\r\n").encode()
+            body += xorb[a:b + 1] + b"\r\n"
+        body += f"--{boundary}--\r\n".encode()
+        self._send(206, raw=bytes(body), content_type=f"multipart/byteranges; boundary={boundary}")
+
+    def _lfs_batch(self, path: str) -> None:
+        body = self._json_body()
+        self._maybe_fail("lfs_batch")
+        if body.get("operation") != "upload":
+            raise HubError(400, f"this hub serves LFS downloads through resolve, not {body.get('operation')!r}")
+        if "basic" not in (body.get("transfers") or ["basic"]):
+            raise HubError(400, f"no common transfer adapter in {body.get('transfers')}")
+        objects = []
+        for obj in body.get("objects", []):
+            oid, size = obj.get("oid"), obj.get("size")
+            entry = {"oid": oid, "size": size, "authenticated": True}
+            with self.state.lock:
+                known = oid in self.state.objects
+            if not known:
+                entry["actions"] = {"upload": {"href": f"{self.base_url}/lfs/objects/{oid}"},
+                                    "verify": {"href": f"{self.base_url}/lfs/verify/{oid}"}}
+            objects.append(entry)
+        self._send(200, {"transfer": "basic", "objects": objects, "hash_algo": "sha256"})
+
+    def _lfs_object(self, method: str, parts: list[str]) -> None:
+        if method == "PUT" and len(parts) == 2 and parts[0] == "objects":
+            self._maybe_fail("lfs_upload")
+            data = self._body()
+            if hashlib.sha256(data).hexdigest() != parts[1]:
+                raise HubError(400, f"the uploaded bytes do not hash to {parts[1]}")
+            with self.state.lock:
+                self.state.objects.setdefault(parts[1], data)
+            return self._send(200, {})
+        if method == "POST" and len(parts) == 2 and parts[0] == "verify":
+            body = self._json_body()
+            with self.state.lock:
+                data = self.state.objects.get(parts[1])
+            if data is None or len(data) != int(body.get("size", -1)):
+                raise HubError(404, f"LFS object {parts[1]} is not stored (or not with that size)")
+            return self._send(200, {})
+        raise HubError(404, f"no route for {method} /lfs/{'/'.join(parts)}")
+
+
+def _lfs_patterns(gitattributes: bytes) -> list[str]:
+    patterns = []
+    for line in (gitattributes.decode("utf-8", "replace") if isinstance(gitattributes, bytes) else "").splitlines():
+        fields = line.split()
+        if len(fields) >= 2 and "filter=lfs" in fields[1:]:
+            patterns.append(fields[0])
+    return patterns
 
 
 class HubServer:
@@ -562,19 +1107,14 @@ def _is_loopback(address) -> bool:
         return False
 
 
-def guard_network(monkeypatch) -> list:
-    """Make every socket connection to a non-loopback address (and every non-local DNS lookup) fail.
-
-    ``monkeypatch`` is a pytest MonkeyPatch (undone when it is). Returns the list into which every
-    blocked attempt is recorded, so that a test can also assert that nothing even tried.
-    """
-    blocked: list = []
+def _guarded_socket_functions(record):
+    """(connect, connect_ex, getaddrinfo) that refuse any non-loopback address, calling record(what) first."""
     real_connect = socket.socket.connect
     real_connect_ex = socket.socket.connect_ex
     real_getaddrinfo = socket.getaddrinfo
 
     def refuse(what):
-        blocked.append(what)
+        record(what)
         return ConnectionRefusedError(f"test network guard: {what!r} blocked (loopback only)")
 
     def connect(self, address):
@@ -590,14 +1130,39 @@ def guard_network(monkeypatch) -> list:
     def getaddrinfo(host, *args, **kwargs):
         name = host.decode() if isinstance(host, bytes) else host
         if name not in (None, "localhost") and not _is_loopback((name, 0)):
-            blocked.append(("getaddrinfo", name))
+            record(("getaddrinfo", name))
             raise socket.gaierror(f"test network guard: lookup of {name!r} blocked (loopback only)")
         return real_getaddrinfo(host, *args, **kwargs)
 
+    return connect, connect_ex, getaddrinfo
+
+
+def guard_network(monkeypatch) -> list:
+    """Make every socket connection to a non-loopback address (and every non-local DNS lookup) fail.
+
+    ``monkeypatch`` is a pytest MonkeyPatch (undone when it is). Returns the list into which every
+    blocked attempt is recorded, so that a test can also assert that nothing even tried.
+    """
+    blocked: list = []
+    connect, connect_ex, getaddrinfo = _guarded_socket_functions(blocked.append)
     monkeypatch.setattr(socket.socket, "connect", connect)
     monkeypatch.setattr(socket.socket, "connect_ex", connect_ex)
     monkeypatch.setattr(socket, "getaddrinfo", getaddrinfo)
     return blocked
+
+
+def guard_this_process(log_path: str | None = None) -> None:
+    """The same guard for a whole process (a command a test runs: see tests/network_guard/sitecustomize.py);
+    each blocked attempt is appended as a line to ``log_path``, so that the test can assert there was none."""
+    def record(what):
+        if log_path:
+            with open(log_path, "a", encoding="utf-8") as log:
+                log.write(f"{what!r}\n")
+
+    connect, connect_ex, getaddrinfo = _guarded_socket_functions(record)
+    socket.socket.connect = connect
+    socket.socket.connect_ex = connect_ex
+    socket.getaddrinfo = getaddrinfo
 
 
 def isolate_hf_caches(mp, hf_home) -> None:

@@ -27,7 +27,7 @@ def hub(tmp_path_factory):
     from huggingface_hub import constants
 
     hf_home = tmp_path_factory.mktemp("hf-home")
-    with pytest.MonkeyPatch.context() as mp, HubServer(lifetime_s=120) as server:
+    with pytest.MonkeyPatch.context() as mp, HubServer(lifetime_s=900) as server:
         blocked = guard_network(mp)
         mp.setenv("HF_ENDPOINT", server.url)
         mp.setenv("HF_HOME", str(hf_home))
@@ -203,10 +203,12 @@ def test_card_has_front_matter_schema_labels_stats_and_citation(tiny):
     assert {"LeRobot", "vt", "vision-and-touch"} <= set(front["tags"])
     assert front["license"] == "mit"
 
-    assert "| `observation.state` | float32 | (3,) | x, y, z | end-effector position (m) |" in card
-    assert "| `action` | float32 | (3,) | dx, dy, dz |" in card
-    assert "| `observation.ft_window` | float32 | (32, 6) | time, wrench |" in card
-    assert "| `frame_index` | int64 | (1,) |" in card
+    # declared dtype and shape, then what a stock LeRobotDataset item holds (a shape-(1,) feature: a scalar)
+    assert "| `observation.state` | float32 | (3,) | float32 (3,) | x, y, z | end-effector position (m) |" in card
+    assert "| `action` | float32 | (3,) | float32 (3,) | dx, dy, dz |" in card
+    assert "| `observation.ft_window` | float32 | (32, 6) | float32 (32, 6) | time, wrench |" in card
+    assert "| `frame_index` | int64 | (1,) | int64 () |" in card
+    assert "## Training stock LeRobot policies" not in card  # not a vt collection
 
     assert "## Labels" in card and "### Config" in card and "threshold_N: 2.0" in card
     assert "`0123abc`" in card  # code version
@@ -259,3 +261,137 @@ def test_cli_push_and_pull_through_the_hub(hub, tiny, tmp_path, capsys):
         run_cli(["push", str(tiny), "hf:me/cli@v1"])
     with pytest.raises(ValueError, match="tags of me/cli: v1"):
         run_cli(["pull", "hf:me/cli@v2"])
+
+
+# --- large files: the path huggingface_hub takes for parquet, mp4 and weights ------------------------------
+@pytest.fixture(scope="module")
+def real_dataset(tmp_path_factory) -> Path:
+    from vtdata.collect import CollectConfig, collect
+
+    out = tmp_path_factory.mktemp("real") / "pegs"
+    collect(CollectConfig(policy="mixed", pegs=("square", "round"), episodes=2, seed=0, max_steps=15, image_size=32),
+            out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def real_model(real_dataset, tmp_path_factory) -> Path:
+    from vtmodels.model import ModelConfig
+    from vtmodels.train import TrainConfig, train
+
+    out = tmp_path_factory.mktemp("real-model") / "repr"
+    train(real_dataset, out, TrainConfig(model=ModelConfig(z_dim=16, image_size=32), epochs=1, batch_size=8,
+                                         val_fraction=0.5), progress=False)
+    return out
+
+
+def _requests_since(hub, start: int) -> list[tuple[str, str]]:
+    with hub.state.lock:
+        return list(hub.state.requests[start:])
+
+
+def _large(commit, suffixes) -> dict:
+    from hub_server import LfsFile
+
+    return {p: b for p, b in commit.files.items() if p.endswith(suffixes) and isinstance(b, LfsFile)}
+
+
+def test_a_real_dataset_and_model_go_through_xet_both_ways(hub, real_dataset, real_model, tmp_path):
+    """With hf_xet installed, huggingface_hub sends every large file through Xet, whatever the server: upload
+    grants and xorbs, a shard naming each file's chunks, lfsFile pointers in the commit; a pull asks for each
+    file's reconstruction and fetches the xorb ranges. The loopback Hub rebuilds each file from its xorbs and
+    checks its sha256, so what arrives is the data itself."""
+    import hashlib
+
+    from huggingface_hub.utils._runtime import is_xet_available
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from vtdata.hub import pull_dataset, pull_model, push_dataset, push_model
+
+    assert is_xet_available()  # a dependency of huggingface_hub 1.x on this platform: the path the Hub sees
+    for kind, src, repo_type, suffixes in (("dataset", real_dataset, "dataset", (".parquet", ".mp4")),
+                                           ("model", real_model, "model", (".safetensors", ".pt"))):
+        start = len(hub.state.requests)
+        if kind == "dataset":
+            pushed = push_dataset(src, f"me/real-{kind}", "v1", _card(src))
+        else:
+            pushed = push_model(src, f"me/real-{kind}", "v1")
+        routes = [path for _, path in _requests_since(hub, start)]
+        commit = hub.repo(f"me/real-{kind}", repo_type=repo_type).commits[pushed["commit"]]
+        large = _large(commit, suffixes)
+        local = {p.relative_to(src).as_posix(): p for p in src.rglob("*") if p.is_file()}
+        expected = {rel for rel in local if rel.endswith(suffixes)}
+        assert set(large) == expected and expected, (kind, sorted(large), sorted(expected))
+        for rel, blob in large.items():  # a pointer to exactly the local bytes, rebuilt from Xet chunks
+            data = local[rel].read_bytes()
+            assert blob.sha256 == hashlib.sha256(data).hexdigest() and blob.size == len(data) and blob.xet_hash
+            assert hub.state.objects[blob.sha256] == data
+        assert isinstance(commit.files["README.md"], bytes)  # text stays a regular file
+        every_large = _large(commit, ("",))  # the figures (.png) are binary: large files too
+        assert any("/xet-write-token/" in r for r in routes)
+        assert any(r.startswith("/cas/v1/xorb-grants/") for r in routes)
+        assert any(r.startswith("/cas/v1/xorb-commits/") for r in routes)
+        assert any(r in ("/cas/v2/shards", "/cas/v1/shards") for r in routes)
+        assert not any(r.endswith("/info/lfs/objects/batch") for r in routes)  # not the older LFS path
+
+        start = len(hub.state.requests)
+        pull = pull_dataset if kind == "dataset" else pull_model
+        copy, sha = pull(f"me/real-{kind}", "v1", tmp_path / f"{kind}-copy")
+        assert sha == pushed["commit"]
+        routes = [path for _, path in _requests_since(hub, start)]
+        assert any("/xet-read-token/" in r for r in routes)
+        assert sum(r.startswith(("/cas/v2/reconstructions/", "/cas/v1/reconstructions/")) for r in routes) \
+            == len(every_large)
+        assert any(r.startswith("/cas/fetch/") for r in routes)
+        for rel, path in local.items():
+            assert (copy / rel).read_bytes() == path.read_bytes(), rel
+    stock = LeRobotDataset("me/real-dataset", root=tmp_path / "dataset-copy")
+    assert stock.num_episodes == 2 and tuple(stock[0]["observation.depth"].shape) == (32, 32, 1)
+
+
+def test_without_hf_xet_large_files_take_the_lfs_batch_path(hub, tmp_path, monkeypatch):
+    """huggingface_hub without hf_xet (or with HF_HUB_DISABLE_XET=1) uses git LFS: the batch API, a PUT of each
+    object and its verify, the same lfsFile pointers; downloads come from resolve."""
+    from huggingface_hub import constants
+
+    from vtdata.collect import CollectConfig, collect
+    from vtdata.hub import pull_dataset, push_dataset
+
+    real_dataset = tmp_path / "pegs"  # its own content: the Hub stores an object once, whichever path brought it
+    collect(CollectConfig(policy="random", episodes=1, seed=5, max_steps=10, image_size=16), real_dataset)
+    monkeypatch.setattr(constants, "HF_HUB_DISABLE_XET", True)
+    start = len(hub.state.requests)
+    pushed = push_dataset(real_dataset, "me/real-lfs", "v1", _card(real_dataset))
+    routes = [path for _, path in _requests_since(hub, start)]
+    assert "/datasets/me/real-lfs.git/info/lfs/objects/batch" in routes
+    large = _large(hub.repo("me/real-lfs").commits[pushed["commit"]], (".parquet", ".mp4"))
+    assert large and all(f"/lfs/objects/{b.sha256}" in routes and f"/lfs/verify/{b.sha256}" in routes
+                         for b in large.values())
+    assert not any(r.startswith("/cas/") for r in routes)
+    copy, _ = pull_dataset("me/real-lfs", "v1", tmp_path / "copy")
+    for path in real_dataset.rglob("*"):
+        if path.is_file():
+            assert (copy / path.relative_to(real_dataset)).read_bytes() == path.read_bytes()
+
+
+def test_a_failed_large_file_upload_leaves_no_version_and_says_so(hub, real_dataset):
+    from vtdata.hub import HubError, list_tags, push_dataset
+
+    hub.fail_next("shard", 400)  # the CAS refuses the shard that registers the files: not retried
+    with pytest.raises(HubError, match=r"large-file \(Xet\) transfer failed"):
+        push_dataset(real_dataset, "me/real-failing", "v1", _card(real_dataset))
+    assert list_tags("me/real-failing") == {}
+
+
+def test_card_of_a_vt_dataset_states_what_loads_and_how_stock_policies_train(real_dataset):
+    """The schema as a stock load returns it (checked against a stock load in test_lerobot_stock), the camera
+    and the depth array, and the stock training commands."""
+    card = _card(real_dataset, repo_id="me/pegs", version="v1")
+    assert "| `observation.images.front` | video | (32, 32, 3) | float32 (3, 32, 32) in [0, 1] |" in card
+    assert "| `observation.depth` | float32 | (32, 32, 1) | float32 (32, 32, 1) |" in card
+    assert "| `label.flow_mask` | bool | (32, 32, 1) | bool (32, 32, 1) |" in card
+    assert "| `truth.outcome` | int64 | (1,) | int64 () |" in card
+    assert "## Training stock LeRobot policies on it" in card
+    assert ("lerobot-train --policy.type=act --dataset.repo_id=me/pegs --dataset.root=DIR "
+            "--policy.push_to_hub=false") in card
+    assert "as recorded in `meta/vt.json`" in card and "### Camera" in card

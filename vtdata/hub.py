@@ -128,6 +128,8 @@ def _hub_errors(endpoint: str, what: str) -> Iterator[None]:
         raise HubError(f"could not {what} at {endpoint}: {exc}") from exc
     except httpx.HTTPError as exc:
         raise _unreachable(endpoint, what, exc) from exc
+    except ConnectionError as exc:  # hf_xet (the large-file transfer) reports its HTTP failures this way
+        raise HubError(f"could not {what} at {endpoint}: the large-file (Xet) transfer failed: {exc}") from exc
 
 
 def _check_repo_version(repo_id: str, version: str) -> None:
