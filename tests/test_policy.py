@@ -561,3 +561,23 @@ def test_a_privileged_state_without_the_hole_is_a_smaller_state_end_to_end(tmp_p
     assert loaded.features.dim == 22 and loaded.config.privileged_without == ("peg_in_hole",)
     with pytest.raises(ValueError, match="applies to --encoder none"):
         train_policy("end-to-end", tmp_path / "x", _tiny(privileged_without=("peg_in_hole",)), progress=False)
+
+
+def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):
+    """`vt eval --record` writes what browsers play: H.264 in yuv420p, moov before mdat (mp4v did not play)."""
+    import av
+
+    from vtrl.evaluation import write_video
+
+    frames = [np.full((32, 32, 3), 10 * i, np.uint8) for i in range(7)]
+    info = write_video(tmp_path / "v.mp4", frames)
+    assert (info["width"], info["height"], info["frames"]) == (256, 256, 7)
+    with av.open(str(tmp_path / "v.mp4")) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+        decoded = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+    assert len(decoded) == 7 and abs(int(decoded[3].mean()) - 30) <= 2
+    data = (tmp_path / "v.mp4").read_bytes()
+    assert data.index(b"moov") < data.index(b"mdat")  # faststart: playable while it downloads
+    with pytest.raises(ValueError, match="could not open"):
+        write_video(tmp_path / "missing" / "v.mp4", frames)

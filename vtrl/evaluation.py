@@ -11,6 +11,7 @@ from __future__ import annotations
 import multiprocessing
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Callable, Iterable
 
 import numpy as np
@@ -124,24 +125,32 @@ def as_dicts(results: list[EpisodeResult]) -> list[dict]:
 
 
 def write_video(path, frames: list, fps: int = 20, min_size: int = 256) -> dict:
-    """Write RGB frames ((H, W, 3) uint8) as an .mp4 (OpenCV, mp4v); small frames are enlarged (nearest) to
-    at least `min_size` px. ValueError when the file cannot be written."""
+    """Write RGB frames ((H, W, 3) uint8) as an .mp4 that browsers play: H.264 (libx264, PyAV's bundled FFmpeg),
+    yuv420p, the index at the front (faststart); small frames are enlarged (nearest) to at least `min_size` px.
+    ValueError when the file cannot be written."""
+    import av
     import cv2
 
     if not frames:
         raise ValueError("no frames to record")
     h, w = frames[0].shape[:2]
     scale = max(1, -(-min_size // max(h, w)))
-    size = (w * scale, h * scale)
-    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, size)
-    if not writer.isOpened():
-        raise ValueError(f"could not open {path} for writing a video (does its folder exist?)")
+    size = (w * scale + (w * scale) % 2, h * scale + (h * scale) % 2)  # yuv420p needs even sides
+    if not Path(path).parent.is_dir():
+        raise ValueError(f"could not open {path} for writing a video: its folder does not exist")
     try:
+        container = av.open(str(path), mode="w", options={"movflags": "+faststart"})
+    except (OSError, av.error.FFmpegError) as exc:
+        raise ValueError(f"could not open {path} for writing a video: {exc}") from None
+    try:
+        stream = container.add_stream("libx264", rate=fps, options={"crf": "20", "preset": "veryfast"})
+        stream.width, stream.height, stream.pix_fmt = size[0], size[1], "yuv420p"
         for frame in frames:
-            image = cv2.cvtColor(np.ascontiguousarray(frame), cv2.COLOR_RGB2BGR)
-            if scale > 1:
+            image = np.ascontiguousarray(frame)
+            if image.shape[:2] != (size[1], size[0]):
                 image = cv2.resize(image, size, interpolation=cv2.INTER_NEAREST)
-            writer.write(image)
+            container.mux(stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")))
+        container.mux(stream.encode())  # flush the encoder
     finally:
-        writer.release()
+        container.close()
     return {"path": str(path), "frames": len(frames), "width": size[0], "height": size[1], "fps": fps}
