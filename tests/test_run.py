@@ -365,6 +365,12 @@ def test_compare_tabulates_the_run_policies_from_their_records(story, tmp_path, 
     assert [cell.split(" ")[0] for cell in row[-5:-1]] == [f"{ev[k]}/{n}" for k in ("completed", "inserted",
                                                                                       "touched", "failed")]
     assert arm["dataset"]["immutable_id"] in text
+    stored = (out / "comparison.json").read_text()  # records name no path of this machine
+    assert str(story.workdir.parent) not in stored and str(story.workdir.parent) not in text
+    record = json.loads(stored)
+    assert record["run_dir"] == f"<outside the repository>/{story.workdir.name}"
+    assert record["arms"][0]["policy_dir"].startswith(record["run_dir"] + "/stages/train-policy/")
+    assert record["code_version"]["git_commit"] and "git_dirty" in record["code_version"]
     for png in ("training_curves.png", "outcomes.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "Every evaluation" not in text and not (out / "evaluations.png").exists()  # one plain eval only

@@ -370,6 +370,11 @@ def test_eval_repr_cli_writes_eval_json_and_the_card(straight, dataset, tmp_path
     assert main(["eval-repr", "--model", str(model), "--dataset", str(dataset), "--quiet", "--json"]) == 0
     stored = json.loads((model / "eval.json").read_text())
     assert stored["frames"] > 0 and "flow_epe_px" in stored
+    # no path of this machine: the model by its weights, the dataset by reference or portable path
+    assert stored["model"] == f"<outside the repository>/{model.name}" and stored["dataset_path"] == stored["dataset"]
+    assert str(tmp_path) not in json.dumps(stored) and str(dataset.parent) not in json.dumps(stored)
+    assert stored["model_weights_sha256"] == read_metadata(model)["files"]["model.safetensors"]
+    assert stored["code_version"]["git_commit"]
     card = (model / "README.md").read_text()
     assert "rgb" in card and read_metadata(model)["dataset"]["immutable_id"] in card
 

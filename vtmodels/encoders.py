@@ -4,7 +4,7 @@ Every modality encoder maps its input to ``2 * z_dim`` values through its own fi
 (no activation after it): the first half is the Gaussian mean, the second half the variance
 parameter of that modality's expert (``softplus(.) + 1e-8`` is applied in :mod:`vtmodels.fusion`).
 
-Differences from the authors' released code (deliberate, see /work/shared/reference/paper.md):
+Differences from the authors' released code (github.com/stanford-iprl-lab/multimodal_representation), deliberate:
 
 * Output layers are linear. The released encoders end in LeakyReLU, which squashes negative
   means / variance parameters by 10x.

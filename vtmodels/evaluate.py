@@ -108,10 +108,14 @@ def evaluate(model_dir: str | os.PathLike, dataset, *, batch_size: int = 64, pro
     true = np.concatenate(contact_true)
     positive = float(true.mean())
     majority = positive >= 0.5
-    result: dict[str, Any] = {
-        "model": str(model_dir),
-        "dataset": str(dataset),
-        "dataset_path": str(path),
+    from vtdata.provenance import code_version, portable_path, portable_reference
+
+    result: dict[str, Any] = {  # paths as any machine reads them (vtdata.provenance), the weights by hash
+        "model": portable_path(model_dir),
+        "model_weights_sha256": (meta.get("files") or {}).get("model.safetensors"),
+        "dataset": portable_reference(dataset),
+        "dataset_path": portable_path(path),
+        "code_version": code_version(),
         "immutable_id": immutable_id,
         "trained_on": trained_on,
         "frames": int(n),

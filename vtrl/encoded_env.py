@@ -8,9 +8,9 @@ cell):
   depth (S, S, 1) m, ft (32, 6), proprio (13,)) goes through a :class:`vtmodels.train.FrozenEncoder`
   under ``torch.no_grad`` in eval mode and comes out as z, a ``Box(z_dim)`` float32 vector. The encoder
   runs once per env step and its weights never change: TRPO differentiates every policy parameter, so a
-  frozen encoder must sit outside the policy (see shared/reference/rl-and-hub.md); the rollout buffer
-  holds z. At construction the env must provide every modality the encoder was trained on, and its image
-  size must be the encoder's (no silent resizing of what the policy sees).
+  frozen encoder must sit outside the policy (sb3-contrib's TRPO fails on parameters without gradients);
+  the rollout buffer holds z. At construction the env must provide every modality the encoder was trained
+  on, and its image size must be the encoder's (no silent resizing of what the policy sees).
 * :class:`PrivilegedFeatures` / :class:`PrivilegedState` (``--encoder none``) - the upper-bound baseline:
   a 25-d low-dimensional state with simulator ground truth a real robot would not have, namely
   (each with a fixed scale, listed in ``PRIVILEGED_LAYOUT``)

@@ -393,7 +393,18 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> di
             encoder_copy = Path(arm["policy_dir"]) / "encoder"  # the policy's copy of its frozen encoder
             if (encoder_copy / "checkpoint.json").is_file():
                 arm["probe"] = probe_representation(encoder_copy, peg=arm["peg"])
+    from vtdata.provenance import REPOSITORY, code_version, portable_path, require_committed
+
     out = Path(out_dir).expanduser()
+    if out.resolve().is_relative_to(REPOSITORY / "results"):  # results the repository keeps: committed code only
+        versions = {a["stage"]: a.get("code_version") or {} for a in data["arms"]}
+        require_committed(f"vt compare into {portable_path(out)}", {"vt compare": code_version(), **versions})
+    # the records name paths as any machine reads them (no absolute paths of this one)
+    here = data["run_dir"]
+    run_dir = portable_path(here)
+    data = {**data, "run_dir": run_dir, "code_version": code_version(),
+            "arms": [{**a, "policy_dir": portable_path(a["policy_dir"], within=here, within_label=run_dir)}
+                     for a in data["arms"]]}
     out.mkdir(parents=True, exist_ok=True)
     plot(data, out)
     slim = {**data, "arms": [{k: v for k, v in a.items() if k != "curve"} for a in data["arms"]]}

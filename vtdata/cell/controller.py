@@ -15,7 +15,8 @@ disturbing the tip. Orientation is held at a fixed target. Gains are acceleratio
 per metre (1/s^2); the stiffness the tip feels is Lambda kp.
 
 Call `torque` when MuJoCo's position- and velocity-dependent quantities match the
-state (after mj_step1, or mj_forward), as mujoco.md recommends.
+state (after mj_step1, or mj_forward): MuJoCo's split step computes them in mj_step1, before mj_step2 reads
+the controls.
 """
 
 from __future__ import annotations

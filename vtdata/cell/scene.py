@@ -13,7 +13,7 @@ one fixed RGB-D camera and a light. Frames, all in metres:
 - hole frame (site "hole_top"): the centre of the hole's mouth, world axes. The
   hole bottom is hole_depth below it.
 
-Contact parameters start from ../shared/reference/mujoco.md (solimp 0.95/0.99/0.001,
+Contact parameters follow MuJoCo's advice for hard, non-slipping contacts (solimp 0.95/0.99/0.001,
 an elliptic cone, impratio 10, zero margin) with a stiffer time constant, solref
 0.002/1 (twice the 1 ms timestep, MuJoCo's stable minimum): a peg shoved into a
 wall with 40-80 N sinks 0.015-0.05 mm, inside the 0.1 mm radial gap of a 0.2 mm
@@ -139,7 +139,7 @@ def build_scene_xml(spec: SceneSpec) -> str:
 
     visual = ET.SubElement(root, "visual")
     ET.SubElement(visual, "global", offwidth=str(max(spec.image_size, 640)), offheight=str(max(spec.image_size, 480)))
-    # Shadows and multisampling dominate CPU rendering cost (mujoco.md): off.
+    # Shadows and multisampling dominate CPU rendering cost: off.
     ET.SubElement(visual, "quality", shadowsize="0", offsamples="0")
     ET.SubElement(visual, "headlight", ambient="0.35 0.35 0.35", diffuse="0.5 0.5 0.5", specular="0 0 0")
     ET.SubElement(visual, "map", znear="0.01", zfar="20")
