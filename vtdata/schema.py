@@ -159,7 +159,8 @@ def _features(image_size: int) -> dict[str, dict]:
         TRUTH_PEG_QUAT: {"dtype": "float32", "shape": (4,), "names": ["w", "x", "y", "z"],
                          "description": "peg orientation relative to the hole frame"},
         TRUTH_OUTCOME: {"dtype": "int64", "shape": (1,), "names": None,
-                        "description": "outcome so far, after this frame's transition (the last frame: the episode's): " + ", ".join(f"{i} {o}" for i, o in enumerate(OUTCOME_LABELS))},
+                        "description": "outcome so far, after this frame's transition (the last frame: the episode's): "
+                                       + ", ".join(f"{i} {o}" for i, o in enumerate(OUTCOME_LABELS))},
         POLICY: {"dtype": "int64", "shape": (1,), "names": None,
                  "description": "scripted policy that acted: " + ", ".join(f"{v} {k}" for k, v in POLICY_IDS.items())},
     }
