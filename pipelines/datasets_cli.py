@@ -350,7 +350,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                       help="what DIR is (default auto: a model if it has checkpoint.json, else a dataset)")
     push.add_argument("--private", action="store_true", help="Hub only: create the repo private (if it is new)")
     push.add_argument("--license", default=None, help="licence id for the card (default: mit, or, for a "
-                      "dataset, info.json's vt.license); datasets: Hub only")
+                      "dataset, meta/vt.json's license); datasets: Hub only")
     push.set_defaults(func=cmd_push)
 
     pull = subparsers.add_parser("pull", parents=[common], formatter_class=raw, description=PULL_DESCRIPTION,

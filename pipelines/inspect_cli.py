@@ -99,7 +99,7 @@ VALIDATE_DESCRIPTION = """\
 Check a vt dataset and its automatic labels; one line per check with the measured numbers:
 
   structure  a finalized LeRobot v3.0 dataset that the stock LeRobotDataset opens
-  schema     every vt feature with its dtype and shape; the vt block of meta/info.json
+  schema     every vt feature with its dtype and shape; the vt block (meta/vt.json)
   values     no NaN/inf, actions within the cell's bound, F/T windows, timestamps, indices
   flow       the flow label explains the next frame (photometric error against zero flow),
              follows the peg tip's projected motion, and is not zero while the arm moves

@@ -4,10 +4,11 @@ Six checks, each "ok", "warn" or "fail" with a one-line detail that carries the 
 
 - structure: a finalized LeRobot v3.0 dataset (vtdata.store.check_dataset_dir: readable parquet files,
   counts that agree), episode video spans as long as the episodes, and the stock LeRobotDataset opens
-  it and decodes its first and last frames.
+  it and decodes its first and last frames, each feature with the dtype and shape info.json implies
+  (vtdata.schema.stock_load).
 - schema: every feature of vtdata.schema.features(image size) with its dtype and shape, in info.json
-  and as a data column; the `vt` block of info.json (config, code_version, label parameters, camera
-  intrinsics and extrinsics). Extra features are allowed.
+  and as a data column; the `vt` block (meta/vt.json; info.json in older datasets: config, code_version,
+  label parameters, camera intrinsics and extrinsics). Extra features are allowed.
 - values: no NaN/inf in any floating column; |action| within the cell's bound; the F/T window
   shape; timestamp = frame_index / fps; contiguous episode, frame and global indices.
 - flow: three tests of the optical-flow label.
@@ -514,7 +515,7 @@ def _schema(ctx: _Context) -> Check:
     vt = info.get("vt")
     vt_problems = []
     if not isinstance(vt, dict):
-        vt_problems.append("info.json has no vt block")
+        vt_problems.append("no vt block (meta/vt.json)")
         vt = {}
     for key in ("config", "code_version"):
         if not vt.get(key):
