@@ -570,3 +570,23 @@ def test_with_proprio_puts_the_raw_proprioception_beside_z(encoder_dir, tmp_path
         env.close()
     with pytest.raises(ValueError, match="with_proprio"):
         train_policy(None, tmp_path / "q", _tiny(with_proprio=True), progress=False)
+
+
+def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):
+    """`vt eval --record` writes what browsers play: H.264 in yuv420p, moov before mdat (mp4v did not play)."""
+    import av
+
+    from vtrl.evaluation import write_video
+
+    frames = [np.full((32, 32, 3), 10 * i, np.uint8) for i in range(7)]
+    info = write_video(tmp_path / "v.mp4", frames)
+    assert (info["width"], info["height"], info["frames"]) == (256, 256, 7)
+    with av.open(str(tmp_path / "v.mp4")) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+        decoded = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+    assert len(decoded) == 7 and abs(int(decoded[3].mean()) - 30) <= 2
+    data = (tmp_path / "v.mp4").read_bytes()
+    assert data.index(b"moov") < data.index(b"mdat")  # faststart: playable while it downloads
+    with pytest.raises(ValueError, match="could not open"):
+        write_video(tmp_path / "missing" / "v.mp4", frames)
