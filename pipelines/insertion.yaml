@@ -161,6 +161,15 @@ stages:
      runtime: *workers}
   - {name: eval-hole-lowstd-s0, kind: eval, inputs: {policy: pol-hole-lowstd-s0}, config: *eval, runtime: *workers}
 
+  # --- the privileged policy with strong shaping (100 per metre towards the hole's bottom): seed 2 of the plain
+  # privileged policy holds aligned 50 mm above the hole for the whole episode (0/50), seeds 0 and 1 complete
+  - {name: pol-priv-shape-s0, kind: train-policy, inputs: {model: none}, config: {<<: *policy, shaping: 100.0}}
+  - {name: pol-priv-shape-s1, kind: train-policy, inputs: {model: none}, config: {<<: *policy, seed: 1, shaping: 100.0}}
+  - {name: pol-priv-shape-s2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, seed: 2, shaping: 100.0}}
+  - {name: eval-priv-shape-s0, kind: eval, inputs: {policy: pol-priv-shape-s0}, config: *eval, runtime: *workers}
+  - {name: eval-priv-shape-s1, kind: eval, inputs: {policy: pol-priv-shape-s1}, config: *eval, runtime: *workers}
+  - {name: eval-priv-shape-s2, kind: eval, inputs: {policy: pol-priv-shape-s2}, config: *eval, runtime: *workers}
+
   # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)
   - {name: pol-priv-noise2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 2.0}}
   - {name: pol-priv-noise5, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 5.0}}
