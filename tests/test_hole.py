@@ -296,8 +296,8 @@ def test_a_keypoint_option_on_paper_model_weights_is_named(tmp_path):
 
 def test_compare_groups_seeds_and_sweeps_by_hand():
     """Three seeds of one arm give mean and sample spread; the privileged arms that vary the hole error form a
-    sweep (no option = 0 mm), the box-range arm stays out of it."""
-    from vtrl.experiments import _sweep, arm_groups
+    sweep (no option = 0 mm), the box-range arm stays out of it, and so does an arm with another option on."""
+    from vtrl.experiments import _sweep, arm_groups, policy_options
 
     def arm(stage, seed, completed, rep="none (privileged state)", options=None, encoder_stage=None):
         return {"stage": stage, "seed": seed, "representation": rep, "encoder_stage": encoder_stage, "peg": "square",
@@ -307,9 +307,13 @@ def test_compare_groups_seeds_and_sweeps_by_hand():
 
     arms = [arm("p0", 0, 45), arm("p1", 1, 48), arm("p2", 2, 42),
             arm("n5", 0, 30, options={"hole_noise_mm": 5.0}), arm("r0", 0, 50, options={"box_range_mm": 0}),
-            arm("h0", 0, 10, rep="rgb+depth+ft+proprio (concat, z 128, + hole target)", encoder_stage="repr-hole")]
+            arm("h0", 0, 10, rep="rgb+depth+ft+proprio (concat, z 128, + hole target)", encoder_stage="repr-hole"),
+            arm("s0", 0, 5, options=policy_options({"box_range_mm": 0, "shaping": 20.0, "seed": 0})),
+            arm("s1", 1, 7, options=policy_options({"box_range_mm": None, "shaping": 0.0, "with_proprio": True}))]
     groups = arm_groups(arms)
-    assert [g["stages"] for g in groups] == [["p0", "p1", "p2"], ["n5"], ["r0"], ["h0"]]
+    # shaping and the proprioception make other experiments, not more seeds of the fixed-box or plain arm
+    assert [g["stages"] for g in groups] == [["p0", "p1", "p2"], ["n5"], ["r0"], ["h0"], ["s0"], ["s1"]]
+    assert groups[4]["options"] == {"box_range_mm": 0, "shaping": 20.0}
     g = groups[0]
     assert g["completion_mean"] == pytest.approx(0.9)
     assert g["completion_std"] == pytest.approx(np.std([0.9, 0.96, 0.84], ddof=1))

@@ -180,7 +180,7 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
         if model_stage in probes:
             arm["probe_stage"] = probes[model_stage]
         pc = meta["policy_config"]
-        arm["options"] = {k: pc[k] for k in ("hole_noise_mm", "box_range_mm") if k in pc}
+        arm["options"] = policy_options(pc)
         arms.append(arm)
     run = {}
     if (run_dir / "run.json").is_file():
@@ -256,8 +256,41 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
     return out
 
 
+# Policy options that make an arm a different experiment (not another seed of the same one), with the value
+# that means "off": an arm's options are those of its policy config that differ from it.
+POLICY_OPTIONS_OFF = {"hole_noise_mm": 0.0, "box_range_mm": None, "shaping": 0.0, "with_proprio": False,
+                      "log_std_init": -0.5, "completion_credit": True, "privileged_without": []}
+SWEEP_KEYS = ("hole_noise_mm", "box_range_mm")
+
+
+def policy_options(policy_config: dict) -> dict[str, Any]:
+    """The options of a policy config that are on (differ from POLICY_OPTIONS_OFF); a policy recorded before
+    an option existed has it off. The hole noise is recorded even at 0 only when the config names it, so the
+    sweep over it keeps its 0 point."""
+    out = {}
+    for k, off in POLICY_OPTIONS_OFF.items():
+        if k not in policy_config:
+            continue
+        v = policy_config[k]
+        if isinstance(v, tuple):
+            v = list(v)
+        if v != off:
+            out[k] = v
+    return out
+
+
 def _options_text(options: dict) -> str:
     parts = []
+    if options.get("shaping"):
+        parts.append(f"shaping {options['shaping']:g}")
+    if options.get("with_proprio"):
+        parts.append("z + proprioception")
+    if "log_std_init" in options:
+        parts.append(f"log std {options['log_std_init']:g}")
+    if options.get("completion_credit") is False:
+        parts.append("no completion credit")
+    if options.get("privileged_without"):
+        parts.append("without " + ", ".join(options["privileged_without"]))
     if options.get("hole_noise_mm"):
         parts.append(f"hole position error {options['hole_noise_mm']:g} mm")
     if "box_range_mm" in options:
@@ -274,8 +307,7 @@ def _sweep(groups: list[dict], key: str) -> dict[str, list[tuple[float, float, f
     for g in groups:
         if g["representation"] not in varied or g["completion_mean"] is None:
             continue
-        other = "box_range_mm" if key == "hole_noise_mm" else "hole_noise_mm"
-        if other in g["options"]:
+        if any(k != key for k in g["options"]):  # another option on: not a point of this sweep
             continue
         value = g["options"].get(key, 0.0 if key == "hole_noise_mm" else 999.0)
         out.setdefault(g["representation"], []).append((float(value), g["completion_mean"], g["completion_std"]))
