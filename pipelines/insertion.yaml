@@ -144,7 +144,7 @@ stages:
      config: {<<: *policy, shaping: 20.0, box_range_mm: 0}}
   - {name: pol-hole-shape-s0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, shaping: 20.0}}
   - {name: pol-priv-noise5-shape, kind: train-policy, inputs: {model: none},
-     config: {<<: *policy, hole_noise_mm: 5.0, shaping: 20.0}}
+     config: {<<: *policy, hole_noise_mm: 5.0, shaping: 100.0}}
   - {name: eval-hole-shape-range0, kind: eval, inputs: {policy: pol-hole-shape-range0}, config: *eval,
      runtime: *workers}
   - {name: eval-hole-shape-s0, kind: eval, inputs: {policy: pol-hole-shape-s0}, config: *eval, runtime: *workers}
@@ -169,6 +169,10 @@ stages:
   - {name: eval-priv-shape-s0, kind: eval, inputs: {policy: pol-priv-shape-s0}, config: *eval, runtime: *workers}
   - {name: eval-priv-shape-s1, kind: eval, inputs: {policy: pol-priv-shape-s1}, config: *eval, runtime: *workers}
   - {name: eval-priv-shape-s2, kind: eval, inputs: {policy: pol-priv-shape-s2}, config: *eval, runtime: *workers}
+  # the same shaping for policies on z (seed 2 of the privileged one goes from 0/50 to 43/50 with it)
+  - {name: pol-hole-shape100-s0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, shaping: 100.0}}
+  - {name: eval-hole-shape100-s0, kind: eval, inputs: {policy: pol-hole-shape100-s0}, config: *eval,
+     runtime: *workers}
 
   # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)
   - {name: pol-priv-noise2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 2.0}}
