@@ -16,6 +16,13 @@ Design, for speed, determinism and crash safety:
   misaligned partners).
 - `resume=True` keeps every finished shard and simulates only the missing
   episodes; the result equals an uninterrupted run of the same config.
+- One writer per output: the main process holds a lock in the work folder for
+  its lifetime (a second run on the same --out refuses, naming it), its workers
+  end with it (kill -9 included) and hold a shared lock that a resume waits on,
+  so nothing of a killed run still writes when the next one starts.
+- Everything is validated before anything is created; a write that fails (full
+  disk, read-only target) fails the run at once, with what was published before
+  left loadable.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -40,6 +48,7 @@ import numpy as np
 from vtdata import schema
 from vtdata.cell.reward import Outcome
 from vtdata.cell.shapes import PEG_SHAPES
+from vtdata.files import atomic_write, lock_output, pause_point, remove_tree, wait_until_unlocked, worker_init
 from vtdata.labels import AlignmentParams, ContactParams, flow_from_kinematics
 from vtdata.merge import DENSE_LABELS_FILE, DatasetError, merge_datasets, read_info
 from vtdata.policies import POLICY_NAMES, make_policy
@@ -48,6 +57,9 @@ from vtdata.seeding import episode_generator, episode_seeds
 
 COLLECT_POLICIES = (*POLICY_NAMES, "mixed")
 SHARD_PREFIX = "ep-"
+LOCK_FILE = "lock"  # in the work folder: held by the collecting process for its lifetime
+WORKERS_LOCK_FILE = "workers.lock"  # held shared by each worker process for its lifetime
+WORKERS_WAIT_S = 30.0  # how long a new run waits for workers of a killed one to be gone (they end within ms)
 
 
 @dataclass(frozen=True)
@@ -89,12 +101,11 @@ class CollectConfig:
         if not (isinstance(self.max_steps, int) and 2 <= self.max_steps <= 5000):
             raise ValueError(f"max_steps must be a whole number in [2, 5000], got {self.max_steps!r}")
         object.__setattr__(self, "tactile_size", tuple(self.tactile_size))
-        if self.tactile:  # the cell checks the values and names the field
-            from vtdata.cell.env import CellConfig
-
-            CellConfig(**self.cell_options(pegs[0]))
-        elif not isinstance(self.tactile, bool):
+        if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
+        from vtdata.cell.env import CellConfig
+
+        CellConfig(**self.cell_options(pegs[0]))  # the cell checks its values (image size, ...) and names the field
 
     @property
     def tactile_taxels(self) -> tuple[int, int] | None:
@@ -212,6 +223,7 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
 
 def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
     """Write one episode as a finalized LeRobot dataset at `root` (which must not exist)."""
+    pause_point("collect.writing-shard")
     from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
     from lerobot.datasets import dataset_writer
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -238,14 +250,28 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
     task = schema.task_sentence(summary["peg"])
     n = summary["frames"]
     written = [k for k in frames if k not in schema.DENSE_LABELS]
-    for t in range(n):
-        frame = {key: frames[key][t] for key in written}
-        frame["task"] = task
-        dataset.add_frame(frame)
-    # Our workers are the parallelism: lerobot's parallel encoding would fork two more
-    # processes per episode.
-    dataset.save_episode(parallel_encoding=False)
-    dataset.finalize()
+    failed = _ImageWriteErrors()
+    image_log = logging.getLogger("lerobot.datasets.image_writer")
+    image_log.addFilter(failed)
+    try:
+        for t in range(n):
+            frame = {key: frames[key][t] for key in written}
+            frame["task"] = task
+            dataset.add_frame(frame)
+            failed.check()
+        # Our workers are the parallelism: lerobot's parallel encoding would fork two more
+        # processes per episode.
+        dataset.save_episode(parallel_encoding=False)
+        failed.check()
+        dataset.finalize()
+    except BaseException:
+        writer = getattr(getattr(dataset, "writer", None), "image_writer", None)
+        if writer is not None:  # let its queue run out while its errors are still caught here
+            with contextlib.suppress(Exception):
+                writer.wait_until_done()
+        raise
+    finally:
+        image_log.removeFilter(failed)
     # The dense labels go beside the shard; the merge adds them as columns.
     np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_LABELS})
     (root / "meta" / "vt_episode.json").write_text(json.dumps(summary))
@@ -253,6 +279,30 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
 
 def _no_images_to_embed(dataset):
     return dataset
+
+
+class _ImageWriteErrors(logging.Filter):
+    """lerobot's image writer logs a frame it failed to write and goes on, so a full disk printed a line a
+    frame and an episode could lose frames silently: keep the first such error (instead of the line) and
+    raise it."""
+
+    def __init__(self):
+        super().__init__()
+        self.error: BaseException | None = None
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        args = record.args if isinstance(record.args, tuple) else ()
+        if len(args) == 2 and isinstance(args[1], BaseException):
+            if self.error is None:
+                exc = args[1]
+                self.error = OSError(exc.errno, exc.strerror or str(exc), str(args[0])) \
+                    if isinstance(exc, OSError) and exc.errno else exc
+            return False
+        return True
+
+    def check(self) -> None:
+        if self.error is not None:
+            raise self.error
 
 
 def _shard_dir(work: Path, index: int) -> Path:
@@ -277,6 +327,7 @@ def collect_episode(config: CollectConfig, work: str, index: int) -> dict:
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    pause_point("collect.shard-written")
     done = time.perf_counter()
     summary.update(seconds=done - started, simulate_seconds=simulated - started, write_seconds=done - simulated)
     return summary
@@ -296,27 +347,36 @@ def _quiet_encoders() -> None:
 
 
 # --- the whole collection ---------------------------------------------------------
-@contextlib.contextmanager
-def _one_thread_per_worker():
+def _one_thread_per_worker() -> dict[str, str]:
     """Workers are the parallelism: keep the rasterizer, BLAS, torch and x265 from each
-    starting a thread per core (K workers x 2 cores of threads thrash a 2-core machine)."""
+    starting a thread per core (K workers x 2 cores of threads thrash a 2-core machine).
+    The environment of each worker (set by its initializer: the pool starts workers
+    lazily, at submit time)."""
     names = ("LP_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
-    saved = {n: os.environ.get(n) for n in names}
-    for n in names:
-        os.environ.setdefault(n, "1")
-    try:
-        yield
-    finally:
-        for n, v in saved.items():
-            if v is None:
-                os.environ.pop(n, None)
-            else:
-                os.environ[n] = v
-
+    return {n: os.environ.get(n, "1") for n in names}
 
 
 def work_dir(out: Path) -> Path:
     return out.parent / f".{out.name}.vt-work"
+
+
+def check_out(out: Path) -> None:
+    """ValueError when `out` cannot become a dataset folder: it is a file, or its parent is."""
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} is a file, not a dataset folder; choose a folder that does not exist yet")
+    parent = out.parent
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {out}: {parent} is a file, not a folder; choose another --out")
+
+
+def _finished_dataset_error(out: Path) -> ValueError:
+    if (out / "meta" / "info.json").is_file():
+        return ValueError(f"{out} exists and holds a finished dataset; choose another --out (nothing was "
+                          f"overwritten)")
+    return ValueError(f"{out} exists and is not a dataset that vt collect is writing; choose a folder that does "
+                      f"not exist yet (nothing was overwritten)")
 
 
 def finished_shards(work: Path) -> dict[int, Path]:
@@ -351,6 +411,16 @@ def _vt_meta(config: CollectConfig, intrinsics_and_extrinsics: dict) -> dict:
     }
 
 
+def _check_resume(config: CollectConfig, saved: dict, resume: bool, out: Path, work: Path) -> None:
+    if not resume:
+        raise ValueError(f"{out} has an unfinished collection ({work}); pass --resume to continue it, or "
+                         f"delete {work} to start over")
+    if saved != config.to_dict():
+        diff = sorted(k for k in config.to_dict() if saved.get(k) != config.to_dict()[k])
+        raise ValueError(f"--resume needs the same configuration as the interrupted run; these differ: "
+                         f"{', '.join(diff)}")
+
+
 def _camera_meta(config: CollectConfig) -> dict:
     env = _env_for(config, config.pegs[0])
     env.reset(seed=0)
@@ -372,30 +442,18 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
     out = Path(out)
     work = work_dir(out)
     config_file = work / "config.json"
+    check_out(out)
     if out.exists() and not work.exists():
-        if resume:
+        if resume and (out / "meta" / "info.json").is_file():
             info = read_info(out)
             if (info.get("vt") or {}).get("config") == config.to_dict():
                 return {"episodes": info["total_episodes"], "frames": info["total_frames"], "simulated": 0,
                         "note": "already complete"}
-        raise ValueError(f"{out} exists and holds a finished dataset; choose another --out (nothing was "
-                         f"overwritten)")
-    if work.exists():
-        if not resume:
-            raise ValueError(f"{out} has an unfinished collection ({work}); pass --resume to continue it, or "
-                             f"delete {work} to start over")
-        saved = json.loads(config_file.read_text()) if config_file.exists() else None
-        if saved != config.to_dict():
-            diff = sorted(k for k in config.to_dict() if saved is None or saved.get(k) != config.to_dict()[k])
-            raise ValueError(f"--resume needs the same configuration as the interrupted run; these differ: "
-                             f"{', '.join(diff)}")
-        for stale in (work / "episodes").glob(f".{SHARD_PREFIX}*"):
-            shutil.rmtree(stale, ignore_errors=True)  # shards a killed worker left half-written
-    else:
-        (work / "episodes").mkdir(parents=True)
-        tmp = config_file.with_suffix(".tmp")
-        tmp.write_text(json.dumps(config.to_dict(), indent=2))
-        os.rename(tmp, config_file)
+        raise _finished_dataset_error(out)
+    lock = lock_output(work / LOCK_FILE, f"{out}") if work.is_dir() else None  # first: is another run on it?
+    saved = json.loads(config_file.read_text()) if config_file.exists() else None
+    if saved is not None:
+        _check_resume(config, saved, resume, out, work)
 
     _quiet_encoders()
     # Import what the merge needs now: a Ctrl-C that lands inside a first import would leave
@@ -404,7 +462,23 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
     import lerobot.datasets.feature_utils  # noqa: F401
     import lerobot.datasets.io_utils  # noqa: F401
 
-    meta = _vt_meta(config, _camera_meta(config))
+    meta = _vt_meta(config, _camera_meta(config))  # everything is checked: now the first write
+    created = not work.exists()
+    (work / "episodes").mkdir(parents=True, exist_ok=True)
+    lock = lock or lock_output(work / LOCK_FILE, f"{out}")  # noqa: F841  (one writer, until collect returns)
+    saved = json.loads(config_file.read_text()) if config_file.exists() else None  # again, under the lock
+    if saved is not None:
+        _check_resume(config, saved, resume, out, work)
+    elif out.exists():  # a run that finished meanwhile, or a folder of someone else's
+        if created:
+            remove_tree(work)
+        raise _finished_dataset_error(out)
+    # Nothing of an earlier, killed run still writes: its workers hold the workers' lock until they are gone.
+    wait_until_unlocked(work / WORKERS_LOCK_FILE, WORKERS_WAIT_S, str(out))
+    for stale in (work / "episodes").glob(f".{SHARD_PREFIX}*"):
+        remove_tree(stale)  # shards a killed worker left half-written (a killed publish: see merge_datasets)
+    if saved is None:
+        atomic_write(config_file, json.dumps(config.to_dict(), indent=2).encode("utf-8"))
     tasks = [schema.task_sentence(p) for p in dict.fromkeys(config.pegs)]
     done = finished_shards(work)
     todo = [i for i in config.indices if i not in done]
@@ -412,6 +486,13 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
     summaries: list[dict] = []
     last_publish = time.monotonic()
     published = len(done)
+
+    def publish_after_error() -> None:
+        """Publish what finished, best effort: an error here (the disk is still full) must not hide the first."""
+        try:
+            publish()
+        except Exception:  # noqa: BLE001
+            pass
 
     def publish() -> None:
         nonlocal last_publish, published
@@ -436,8 +517,10 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
                 finished(collect_episode(config, str(work), i))
         else:
             ctx = multiprocessing.get_context("spawn")
-            with _one_thread_per_worker():
-                pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+            # Workers end with this process (kill -9 included) and hold the workers' lock while they live.
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=worker_init,
+                                       initargs=(os.getpid(), str(work / WORKERS_LOCK_FILE),
+                                                 _one_thread_per_worker()))
             try:
                 pending = {pool.submit(collect_episode, config, str(work), i) for i in todo}
                 while pending:
@@ -449,11 +532,11 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
                 # their shard (or leave a temporary folder that --resume clears).
                 pool.shutdown(wait=True, cancel_futures=True)
     except BrokenProcessPool as exc:
-        publish()
+        publish_after_error()
         raise RuntimeError(f"a collection worker died ({exc}); {len(finished_shards(work))} finished episodes "
                            f"are kept in {out}; rerun with --resume to complete the collection") from None
     except BaseException:
-        publish()
+        publish_after_error()
         raise
     shards = finished_shards(work)
     missing = [i for i in config.indices if i not in shards]
@@ -463,6 +546,7 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
     episodes = [json.loads((p / "meta" / "vt_episode.json").read_text()) for p in ordered]
     result = merge_datasets(ordered, out, contact=config.contact, alignment=config.alignment, vt_meta=meta,
                             replace=True, tasks=tasks, episode_cache=work / "merged")
+    pause_point("collect.published")
     shutil.rmtree(work)
     elapsed = time.perf_counter() - started
     frames_new = sum(s["frames"] for s in summaries)
