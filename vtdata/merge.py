@@ -10,13 +10,16 @@ misaligned partners from their parameters, so `vt label` is a merge of one
 dataset with new parameters.
 
 The output is built in a temporary sibling directory and swapped in atomically:
-a reader sees the old dataset or the new one, never half of one.
+a reader sees the old dataset or the new one, never half of one. The temporary
+folder is locked while it is built; the next merge into the same output removes
+those that killed merges left (never a live one's).
 """
 
 from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import errno
 import hashlib
 import json
 import os
@@ -32,6 +35,7 @@ import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
 from vtdata import schema
+from vtdata.files import lock_dir, pause_point, remove_stale_temp_dirs
 from vtdata.labels import AlignmentParams, ContactParams, contact_from_ft, contact_next, misaligned_partners
 
 CODEBASE_VERSION = "v3.0"
@@ -251,8 +255,11 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
 
     from lerobot.datasets.compute_stats import compute_episode_stats
 
+    for pattern in (f".{out.name}.tmp-*", f".{out.name}.old-*"):
+        remove_stale_temp_dirs(out.parent, pattern)  # what killed merges left
     tmp = out.parent / f".{out.name}.tmp-{uuid.uuid4().hex[:8]}"
     tmp.mkdir(parents=True)
+    in_use = lock_dir(tmp)
     try:
         data_cache: dict[Path, pa.Table] = {}
         rows, all_stats = [], []
@@ -344,10 +351,17 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
         vt["labels"] = {"contact": asdict(contact), "alignment": asdict(alignment)}
         info["vt"] = vt
         (tmp / "meta" / "info.json").write_text(json.dumps(info, indent=4))
-        swap_into_place(tmp, out)
+        pause_point("merge.built")
+        if replace:
+            swap_into_place(tmp, out)
+        elif not _rename_noreplace(tmp, out):
+            raise DatasetError(f"{out} appeared while the merge was running (another run writes it?); the merge "
+                               f"was not published and nothing was overwritten")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    finally:
+        in_use.release()
     return {"episodes": len(plan), "frames": offset}
 
 
@@ -402,13 +416,38 @@ def _renameat2_exchange(a: Path, b: Path) -> bool:
     return fn(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), _RENAME_EXCHANGE) == 0
 
 
+_RENAME_NOREPLACE = 1
+
+
+def _rename_noreplace(new: Path, target: Path) -> bool:
+    """Rename `new` to `target` unless `target` exists (then False), atomically where renameat2 exists."""
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        fn = libc.renameat2
+    except (OSError, AttributeError):
+        fn = None
+    if fn is not None:
+        fn.argtypes = [ctypes.c_int, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p, ctypes.c_uint]
+        if fn(-100, os.fsencode(new), -100, os.fsencode(target), _RENAME_NOREPLACE) == 0:
+            return True
+        code = ctypes.get_errno()
+        if code == errno.EEXIST:
+            return False
+        if code not in (errno.EINVAL, errno.ENOSYS):
+            raise OSError(code, os.strerror(code), str(target))
+    if target.exists():
+        return False
+    os.rename(new, target)
+    return True
+
+
 def swap_into_place(new: Path, target: Path) -> None:
     """Make `new` visible at `target` atomically, discarding what was there."""
     if not target.exists():
         os.rename(new, target)
         return
     if _renameat2_exchange(new, target):
-        shutil.rmtree(new)  # `new` now holds the old contents
+        shutil.rmtree(new, ignore_errors=True)  # `new` now holds the old contents
         return
     old = target.parent / f".{target.name}.old-{uuid.uuid4().hex[:8]}"
     os.rename(target, old)

@@ -13,6 +13,8 @@ The local store keeps finalized LeRobot v3.0 dataset directories::
 
 A version is visible once its manifest exists; it is written last, atomically, after the directory has
 been copied, fsynced and renamed into place. Versions are immutable: publishing one that exists fails.
+The temporary copy is locked while it is made, so the next publish of that name removes what killed ones
+left (never a live one's); manifests are read-only, like the data they describe.
 
 Trained models (directories written by ``vtmodels.train``) live beside them with the same guarantees,
 under ``<home>/models/<NAME>/<VERSION>/`` (see :mod:`vtdata.model_store`).
@@ -311,13 +313,14 @@ def _fsync_dir(path: Path) -> None:
             os.close(fd)
 
 
-def copy_dataset(src: Path, dst: Path, *, read_only: bool = False) -> str:
-    """Copy the files of a dataset (as counted by content_hash) from src to the new folder dst.
+def copy_dataset(src: Path, dst: Path, *, read_only: bool = False, exist_ok: bool = False) -> str:
+    """Copy the files of a dataset (as counted by content_hash) from src to the new folder dst (with
+    exist_ok: an empty folder that exists).
 
     Every file is fsynced; returns the content hash of what was written (computed while copying).
     """
     src, dst = Path(src), Path(dst)
-    dst.mkdir(parents=True, exist_ok=False)
+    dst.mkdir(parents=True, exist_ok=exist_ok)
     digest = hashlib.sha256()
     made_dirs = {dst}
     for rel, path in _dataset_files(src):
@@ -370,9 +373,14 @@ def materialize(src: Path, to_dir: str | os.PathLike, *, expected_hash: str | No
         if not target.is_dir() or any(target.iterdir()):
             raise ValueError(f"{target} exists and is not an empty folder; choose a new folder to pull into")
     target.parent.mkdir(parents=True, exist_ok=True)
+    from vtdata.files import lock_dir, remove_stale_temp_dirs
+
+    remove_stale_temp_dirs(target.parent, f".{target.name}.tmp-*")  # what killed pulls left
     tmp = target.parent / f".{target.name}.tmp-{uuid.uuid4().hex[:8]}"
+    tmp.mkdir()
+    in_use = lock_dir(tmp)
     try:
-        digest = copy_dataset(src, tmp)
+        digest = copy_dataset(src, tmp, exist_ok=True)
         if expected_hash is not None and digest != expected_hash:
             raise IntegrityError(f"the copy of {src} hashes to {digest}, expected {expected_hash}")
         if target.exists():
@@ -382,6 +390,8 @@ def materialize(src: Path, to_dir: str | os.PathLike, *, expected_hash: str | No
     except BaseException:
         _remove_tree(tmp)
         raise
+    finally:
+        in_use.release()
     return target
 
 
@@ -461,14 +471,19 @@ class LocalStore:
         if self.manifest_path(name, version).exists():
             raise self._exists_error(name, version)
 
+        from vtdata.files import lock_dir, pause_point, remove_stale_temp_dirs
+
         folder = self.root / name
         folder.mkdir(parents=True, exist_ok=True)
+        remove_stale_temp_dirs(folder, ".tmp-*")  # what killed publishes of this name left
         tmp = folder / f".tmp-{version}-{uuid.uuid4().hex[:8]}"
         final = self.version_dir(name, version)
         manifest_path = self.manifest_path(name, version)
         renamed = False
+        tmp.mkdir()
+        in_use = lock_dir(tmp)
         try:
-            digest = copy_dataset(src, tmp, read_only=True)
+            digest = copy_dataset(src, tmp, read_only=True, exist_ok=True)
             if finish is not None:
                 finish(tmp)
                 for _, path in _dataset_files(tmp):
@@ -476,6 +491,7 @@ class LocalStore:
                         os.chmod(path, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
                 _fsync_dir(tmp)
                 digest = content_hash(tmp)
+            pause_point("store.copied")
             files = _dataset_files(tmp)
             manifest = {
                 "name": name,
@@ -497,6 +513,7 @@ class LocalStore:
                 os.rename(tmp, final)
                 renamed = True
                 _fsync_dir(folder)
+                pause_point("store.before-manifest")
                 _write_json_atomic(manifest_path, manifest)
                 _fsync_dir(folder)
         except BaseException:
@@ -504,6 +521,8 @@ class LocalStore:
             if renamed and not manifest_path.exists():
                 _remove_tree(final)
             raise
+        finally:
+            in_use.release()
         manifest["path"] = str(final)
         return manifest
 
@@ -585,6 +604,7 @@ def _dt_key(path: Path) -> str:
 
 
 def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
+    """A manifest: temporary file, fsync, read-only like the data it describes (0444), rename."""
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
@@ -592,6 +612,7 @@ def _write_json_atomic(path: Path, data: dict[str, Any]) -> None:
             handle.write("\n")
             handle.flush()
             os.fsync(handle.fileno())
+            os.fchmod(handle.fileno(), stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)  # mkstemp makes 0600
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(OSError):
