@@ -658,7 +658,9 @@ class TrainRepr(Stage):
         if not (out / "checkpoint.json").is_file():
             earlier = self.fewer_epochs(ctx)
             if earlier is not None:  # the same training with fewer epochs: continue it (resume is exact)
-                shutil.copytree(earlier, out, dirs_exist_ok=True)
+                from vtdata.files import copy_into_place
+
+                copy_into_place(earlier, out, ignore=(".vt-lock",))  # whole or not at all, if killed
                 ctx.log(f"{ctx.name}: continuing {earlier} (the same training, fewer epochs)")
         if (out / "checkpoint.json").is_file():
             resumed_from = int(json.loads((out / "checkpoint.json").read_text())["epoch"])

@@ -2,14 +2,17 @@
 
 ``train(dataset, out_dir, config)`` splits the dataset by episode (``vtdata.loader.episode_split``), trains
 ``MultimodalModel`` with Adam on the training episodes only, evaluates every loss term on the validation
-episodes after each epoch, and after each epoch writes, atomically (temp file in ``out_dir`` + ``os.replace``):
+episodes after each epoch, and after each epoch commits a checkpoint in one atomic step (every file written into
+a fresh folder and fsynced, then one rename switches ``out_dir/.checkpoint/current`` to it; each name below is a
+link through that pointer, so a kill at any moment leaves the previous checkpoint or the new one, whole:
+``vtdata.files.commit_checkpoint``):
 
 * ``model.safetensors``  - the model weights;
 * ``optimizer.pt``       - Adam state and the RNG states (torch, numpy, python), so that resume is exact;
 * ``metrics.jsonl``      - one JSON line per completed epoch;
 * ``loss_curves.png``    - train / val loss curves, total and per term;
 * ``flow_examples.png``  - predicted vs true optical flow on validation frames;
-* ``checkpoint.json``    - written last (the commit point): epoch completed, TrainConfig and ModelConfig,
+* ``checkpoint.json``    - epoch completed, TrainConfig and ModelConfig,
   normalization stats, code version, dataset path / reference and immutable id, the split, latest metrics
   and the sha256 of the two binary files (checked on resume and load, so an interrupted save is detected);
 * ``README.md``          - the model card, rendered from cards/model_card.md.
@@ -41,6 +44,7 @@ module mapping a raw observation batch to z.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io
 import json
 import math
@@ -61,6 +65,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vtdata.files import atomic_write as _atomic_write
+from vtdata.files import commit_checkpoint, lock_output, new_checkpoint_stage
 from vtdata.files import rng_state as _rng_state
 from vtdata.files import set_rng_state as _set_rng_state
 from vtdata.files import sha256 as _sha256
@@ -75,6 +80,10 @@ METRICS_FILE = "metrics.jsonl"
 CURVES_FILE = "loss_curves.png"
 FLOW_FILE = "flow_examples.png"
 CARD_FILE = "README.md"
+EVAL_FILE = "eval.json"  # written by vt eval-repr; carried into later checkpoints
+CHECKPOINT_NAMES = (WEIGHTS_FILE, OPTIMIZER_FILE, METRICS_FILE, CURVES_FILE, FLOW_FILE, CHECKPOINT_FILE, CARD_FILE,
+                    EVAL_FILE)
+LOCK_FILE = ".vt-lock"  # held by the process that trains into the folder
 STD_FLOOR = 1e-6
 FORMAT_VERSION = 1
 # batch key -> (statistics, components): ee_next is normalized with proprio's x, y, z.
@@ -456,12 +465,17 @@ def _plot_flow_examples(model: MultimodalModel, batch: dict, stats, path: Path, 
     _save_figure(fig, path)
 
 
-def _write_card(out: Path) -> None:
+def _write_card(out: Path, name: str | None = None) -> None:
     try:
         from vtdata.model_cards import render_model_card
     except ImportError:  # the card renderer is optional for training itself
         return
-    _atomic_write(out / CARD_FILE, render_model_card(out).encode("utf-8"))
+    _atomic_write(out / CARD_FILE, render_model_card(out, {"name": name} if name else None).encode("utf-8"))
+
+
+def _lock(out: Path):
+    """One training process per output folder (OutputBusyError otherwise)."""
+    return lock_output(out / LOCK_FILE, f"{out}")
 
 
 # ---------------------------------------------------------------------------------------------- distributed
@@ -575,8 +589,11 @@ def iterate_batches(samples, shards: list[list[int]], num_workers: int = 0) -> I
         return _prefetched(lambda idx: _collate(samples, idx), shards)
     from torch.utils.data import DataLoader
 
+    from vtdata.files import dataloader_worker_init
+
     loader = DataLoader(samples, batch_sampler=[s for s in shards if s], num_workers=num_workers,
-                        multiprocessing_context="spawn", persistent_workers=False)
+                        multiprocessing_context="spawn", persistent_workers=False,
+                        worker_init_fn=functools.partial(dataloader_worker_init, os.getpid()))
     it = iter(loader)
     return (next(it) if s else None for s in shards)
 
@@ -735,6 +752,7 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
     if has_checkpoint and not resume:
         raise CheckpointExistsError(f"{out} already holds a training checkpoint; pass resume=True (--resume) to "
                                     f"continue it or choose another output directory")
+    lock = _lock(out) if dist.is_main and out.is_dir() else None  # before its checkpoint is read
     from vtdata import schema
 
     dataset_features = check_dataset_for_model(dataset, config.model)["features"]
@@ -792,6 +810,7 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
             history = [m for m in (json.loads(x) for x in lines if x.strip()) if m["epoch"] <= start]
     if dist.is_main:
         out.mkdir(parents=True, exist_ok=True)
+        lock = lock or _lock(out)  # noqa: F841  (held until train returns)
     dist.barrier()
     example_batch = _collate(val_samples, list(range(0, len(val_samples), max(1, len(val_samples) // 4)))[:4]) \
         if val_samples is not None else None
@@ -832,14 +851,15 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
             buf = io.BytesIO()
             torch.save({"optimizer": optimizer.state_dict(), "rng": _rng_state(), "epoch": epoch + 1}, buf)
             opt_bytes = buf.getvalue()
-            _atomic_write(out / WEIGHTS_FILE, weights)
-            _atomic_write(out / OPTIMIZER_FILE, opt_bytes)
-            _atomic_write(out / METRICS_FILE, "".join(json.dumps(m) + "\n" for m in history).encode("utf-8"))
-            _plot_curves(history, out / CURVES_FILE)
+            stage = new_checkpoint_stage(out)  # the new checkpoint, committed below in one step
+            _atomic_write(stage / WEIGHTS_FILE, weights)
+            _atomic_write(stage / OPTIMIZER_FILE, opt_bytes)
+            _atomic_write(stage / METRICS_FILE, "".join(json.dumps(m) + "\n" for m in history).encode("utf-8"))
+            _plot_curves(history, stage / CURVES_FILE)
             every = max(1, config.epochs // 5)  # the figure costs about a second: a few times a run
             if example_batch is not None and model_cfg.has_flow and ((epoch + 1) % every == 0
                                                                      or epoch + 1 == config.epochs):
-                _plot_flow_examples(model, example_batch, stats, out / FLOW_FILE, dev)
+                _plot_flow_examples(model, example_batch, stats, stage / FLOW_FILE, dev)
             meta = {
                 "format_version": FORMAT_VERSION,
                 "epoch": epoch + 1,
@@ -857,8 +877,8 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
                 "metrics": metrics,
                 "files": {WEIGHTS_FILE: _sha256(weights), OPTIMIZER_FILE: _sha256(opt_bytes)},
             }
-            _atomic_write(out / CHECKPOINT_FILE, (json.dumps(meta, indent=2) + "\n").encode("utf-8"))
-            _write_card(out)
+            _atomic_write(stage / CHECKPOINT_FILE, (json.dumps(meta, indent=2) + "\n").encode("utf-8"))
+            commit_checkpoint(out, stage, CHECKPOINT_NAMES, finish=lambda folder: _write_card(folder, out.name))
             if progress:
                 shown = ", ".join(f"{k} {v:.4f}" for k, v in metrics.items() if k.endswith("_total"))
                 print(f"epoch {epoch + 1}/{config.epochs}: {shown}, {metrics['samples_per_s']:.1f} samples/s",
@@ -879,7 +899,12 @@ def train(dataset, out_dir: str | os.PathLike, config: TrainConfig, *, resume: b
     }
 
 
-def _spawned_rank(rank: int, world: int, init_file: str, result_file: str, args: tuple, kwargs: dict) -> None:
+def _spawned_rank(rank: int, world: int, init_file: str, result_file: str, args: tuple, kwargs: dict,
+                  parent_pid: int | None = None) -> None:
+    if parent_pid is not None:  # a rank ends with the process that started it (kill -9 included)
+        from vtdata.files import die_with_parent
+
+        die_with_parent(parent_pid)
     torch.set_num_threads(max(1, (os.cpu_count() or 1) // world))
     torch.distributed.init_process_group("gloo", init_method=f"file://{init_file}", rank=rank, world_size=world)
     try:
@@ -907,12 +932,25 @@ def train_multiprocess(dataset, out_dir: str | os.PathLike, config: TrainConfig,
     kwargs = dict(kwargs, device="cpu")
     import torch.multiprocessing as mp
 
-    with tempfile.TemporaryDirectory(prefix="vt-ddp-") as tmp:
-        result_file = os.path.join(tmp, "result.json")
-        mp.start_processes(_spawned_rank, args=(nproc, os.path.join(tmp, "init"), result_file,
-                                                (dataset, out_dir, config), kwargs),
-                           nprocs=nproc, join=True, start_method="spawn")
-        return json.loads(Path(result_file).read_text(encoding="utf-8"))
+    from vtdata.files import LOCK_HELD_ENV
+
+    out.mkdir(parents=True, exist_ok=True)
+    lock = _lock(out)  # held here for the ranks (rank 0 writes): a second run refuses before it starts any
+    held = os.environ.get(LOCK_HELD_ENV)
+    os.environ[LOCK_HELD_ENV] = f"{os.getpid()}:{(out / LOCK_FILE).absolute()}"
+    try:
+        with tempfile.TemporaryDirectory(prefix="vt-ddp-") as tmp:
+            result_file = os.path.join(tmp, "result.json")
+            mp.start_processes(_spawned_rank, args=(nproc, os.path.join(tmp, "init"), result_file,
+                                                    (dataset, out_dir, config), kwargs, os.getpid()),
+                               nprocs=nproc, join=True, start_method="spawn")
+            return json.loads(Path(result_file).read_text(encoding="utf-8"))
+    finally:
+        if held is None:
+            os.environ.pop(LOCK_HELD_ENV, None)
+        else:
+            os.environ[LOCK_HELD_ENV] = held
+        lock.release()
 
 
 # ---------------------------------------------------------------------------------------------- loading

@@ -9,6 +9,7 @@ process.
 from __future__ import annotations
 
 import multiprocessing
+import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict, dataclass
 from typing import Callable, Iterable
@@ -99,8 +100,11 @@ def rollouts(make_env: Callable, make_policy: Callable, pegs: list[str], episode
             if progress:
                 progress(results[-1])
     else:
+        from vtdata.files import die_with_parent  # workers end with this process (kill -9 included)
+
         ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=die_with_parent,
+                                 initargs=(os.getpid(),)) as pool:
             for result in pool.map(_worker_episode, tasks):
                 results.append(result)
                 if progress:

@@ -17,9 +17,11 @@ fixed episodes (seed ``eval_seed``, the same episodes each time) with determinis
 and with stochastic ones (drawn from each episode's own generator, so evaluation never moves the
 training RNG); both go to ``eval.jsonl``.
 
-Output directory (after every update, each file written to a temporary file + ``os.replace``,
-``checkpoint.json`` last: the commit point; its ``files`` lists the sha256 of every binary file, checked
-on resume and load, so an interrupted save is detected):
+Output directory (after every update, committed in one atomic step: the files are written into a fresh folder
+and fsynced, then one rename switches ``out_dir/.checkpoint/current`` to it, and each name below is a link
+through that pointer, so a kill at any moment leaves the previous checkpoint or the new one, whole
+(``vtdata.files.commit_checkpoint``); ``checkpoint.json``'s ``files`` lists the sha256 of every binary file,
+checked on resume and load):
 
 * ``model.safetensors``  - the policy network (actor, critic, log std): portable weights;
 * ``trpo.zip``           - the sb3 model (policy, critic optimizer, hyper-parameters, counters);
@@ -72,6 +74,7 @@ import numpy as np
 
 from vtdata.cell.reward import OUTCOME_LABELS, reward_percent
 from vtdata.files import atomic_write as _atomic_write
+from vtdata.files import commit_checkpoint, lock_output, new_checkpoint_stage
 from vtdata.files import json_default
 from vtdata.files import rng_state as _rng_state
 from vtdata.files import set_rng_state as _set_rng_state
@@ -92,6 +95,9 @@ EVAL_LOG_FILE = "eval.jsonl"
 CURVE_FILE = "training_curve.png"
 CARD_FILE = "README.md"
 ENCODER_FILES = ("checkpoint.json", "model.safetensors")
+CHECKPOINT_NAMES = (WEIGHTS_FILE, SB3_FILE, STATE_FILE, EPISODES_FILE, EVAL_LOG_FILE, CURVE_FILE, CHECKPOINT_FILE,
+                    CARD_FILE)  # encoder/ is written once, before the first checkpoint
+LOCK_FILE = ".vt-lock"  # held by the process that trains into the folder
 # Fields that may differ on resume: how long, how often evaluated, how fast - not what is computed.
 RESUMABLE_FIELDS = ("episodes", "threads", "eval_every", "eval_episodes", "device", "vec_env")
 
@@ -488,7 +494,10 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
         (str(encoder_dir) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
                              config.reward_scale, 1) for j in range(config.envs)]
-    return SubprocVecEnv(fns, start_method="spawn")
+    from vtdata.files import call_dying_with_parent  # a worker ends with the trainer (kill -9 included)
+
+    return SubprocVecEnv([functools.partial(call_dying_with_parent, os.getpid(), fn) for fn in fns],
+                         start_method="spawn")
 
 
 # ------------------------------------------------------------------------------------------------ acting
@@ -706,6 +715,7 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
                                 f"another output directory")
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a directory")
+    lock = lock_output(out / LOCK_FILE, str(out)) if out.is_dir() else None  # noqa: F841  (before it is read)
     enc_dir, enc_ref = resolve_encoder(encoder)
     stored = read_policy_metadata(out) if has_checkpoint else None
     torch.set_num_threads(config.threads)
@@ -755,6 +765,7 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
     from safetensors.torch import save as save_tensors
 
     out.mkdir(parents=True, exist_ok=True)
+    lock = lock_output(out / LOCK_FILE, str(out))  # noqa: F841  (one writer; held until training returns)
     if enc_dir is not None and stored is None:
         _copy_encoder(enc_dir, out)
         if config.z_norm_steps:
@@ -884,14 +895,15 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
         for name in (*ENCODER_FILES, NORMALIZATION_FILE):
             if (out / ENCODER_DIR / name).is_file():
                 files[f"{ENCODER_DIR}/{name}"] = file_sha256(out / ENCODER_DIR / name)
-    _atomic_write(out / WEIGHTS_FILE, weights)
-    _atomic_write(out / SB3_FILE, sb3_bytes)
-    _atomic_write(out / STATE_FILE, state_bytes)
-    _atomic_write(out / EPISODES_FILE, _jsonl(episodes))
-    _atomic_write(out / EVAL_LOG_FILE, _jsonl(evals))
+    stage = new_checkpoint_stage(out)  # the new checkpoint, committed below in one step
+    _atomic_write(stage / WEIGHTS_FILE, weights)
+    _atomic_write(stage / SB3_FILE, sb3_bytes)
+    _atomic_write(stage / STATE_FILE, state_bytes)
+    _atomic_write(stage / EPISODES_FILE, _jsonl(episodes))
+    _atomic_write(stage / EVAL_LOG_FILE, _jsonl(evals))
     what = {"privileged": "privileged state", "end-to-end": "end-to-end encoder (trained by TRPO)"}.get(
         identity["kind"]) or f"frozen encoder z{identity['model_config'].get('z_dim')}"
-    _plot_curve(episodes, evals, out / CURVE_FILE, f"TRPO, {config.peg} peg, {what}")
+    _plot_curve(episodes, evals, stage / CURVE_FILE, f"TRPO, {config.peg} peg, {what}")
     recent = episodes[-50:]
     metrics = {
         **row,
@@ -922,10 +934,11 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
         "metrics": metrics,
         "files": files,
     }
-    _atomic_write(out / CHECKPOINT_FILE, (json.dumps(meta, indent=2, default=json_default) + "\n").encode("utf-8"))
+    _atomic_write(stage / CHECKPOINT_FILE, (json.dumps(meta, indent=2, default=json_default) + "\n").encode("utf-8"))
     from .policy_card import render_policy_card
 
-    _atomic_write(out / CARD_FILE, render_policy_card(out).encode("utf-8"))
+    commit_checkpoint(out, stage, CHECKPOINT_NAMES, finish=lambda folder: _atomic_write(
+        folder / CARD_FILE, render_policy_card(folder, {"name": out.name}).encode("utf-8")))
 
 
 __all__ = ["PolicyConfig", "train_policy", "load_policy", "PolicyRunner", "LoadedPolicy", "make_policy_runner",
