@@ -2,7 +2,10 @@
 
 Every subcommand takes --json: the human-readable output stays, and the last
 line printed is one JSON object with the results (or {"error": ...}).
-Exit status: 0 on success, 2 on bad input, 1 on any other failure.
+Exit status: 0 on success, 2 on bad input, 74 when the environment fails a write
+(a full disk, a read-only or unwritable target: one line, what was written before
+is kept), 75 when another live vt process writes the same output, 130 when
+interrupted, 1 on any other failure.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ import vtdata  # noqa: F401  (sets MUJOCO_GL before mujoco loads, registers the 
 from vtdata.cell.shapes import PEG_SHAPES
 from vtdata.policies import POLICY_NAMES
 
-from vtdata.files import json_default
+from vtdata.files import EXIT_BUSY, EXIT_IO, OutputBusyError, io_problem, json_default
 
 from pipelines.argtypes import non_negative_int, positive_float, positive_int
 
@@ -552,26 +555,49 @@ def _label_args(parser) -> None:
                              "otherwise (default: 0 = off; the released code used 60)")
 
 
+RESUMABLE_COMMANDS = ("collect", "train-repr", "train-policy")
+
+
+def _io_hint(args, problem: str) -> str:
+    """What to do after a failed write: make room or choose a writable place, then rerun."""
+    fix = "free some space" if "space" in problem or "quota" in problem or "too large" in problem else \
+        "choose a folder you can write to"
+    if args.command in RESUMABLE_COMMANDS:
+        return f"what was finished before is kept: {fix} and rerun with --resume"
+    if args.command == "run":
+        return f"finished stages are kept: {fix} and rerun `vt run` to continue"
+    return f"nothing was published: {fix} and rerun"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable = args.func
     from vtdata.store import StoreError
 
+    def fail(message: str, status: int) -> int:
+        print(f"vt {args.command}: error: {message}", file=sys.stderr)
+        _emit(args, {"command": args.command, "error": message, "exit_code": status})
+        return status
+
     try:
         result = func(args)
-    except (UsageError, ValueError, FileExistsError, FileNotFoundError) as exc:
-        print(f"vt {args.command}: error: {exc}", file=sys.stderr)
-        _emit(args, {"command": args.command, "error": str(exc)})
-        return 2
+    except (UsageError, ValueError, FileExistsError, FileNotFoundError, NotADirectoryError,
+            IsADirectoryError) as exc:
+        return fail(str(exc), 2)
     except KeyboardInterrupt:
         hint = " (finished episodes are kept; rerun with --resume)" if args.command == "collect" else ""
         print(f"vt {args.command}: interrupted{hint}", file=sys.stderr)
         return 130
-    except (RuntimeError, StoreError) as exc:  # a failure that is not the user's input
-        print(f"vt {args.command}: error: {exc}", file=sys.stderr)
-        _emit(args, {"command": args.command, "error": str(exc)})
-        return 1
+    except OutputBusyError as exc:
+        return fail(str(exc), EXIT_BUSY)
+    except Exception as exc:  # noqa: BLE001
+        problem = io_problem(exc)
+        if problem is not None:  # the environment, not the input: one line, nothing written before is lost
+            return fail(f"{problem}; {_io_hint(args, problem)}", EXIT_IO)
+        if isinstance(exc, (RuntimeError, StoreError)):  # a failure that is not the user's input
+            return fail(str(exc), 1)
+        raise
     _emit(args, result)
     return int(result.get("exit_code", 0)) if isinstance(result, dict) else 0
 

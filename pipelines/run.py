@@ -337,14 +337,12 @@ def read_json(path: Path) -> dict | None:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
+    """Temporary file, fsync, rename, folder fsync (vtdata.files.atomic_write): a kill or a full disk leaves
+    the previous file or the new one, and no temporary file."""
+    from vtdata.files import atomic_write
+
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "w", encoding="utf-8") as handle:
-        json.dump(data, handle, indent=2, default=str)
-        handle.write("\n")
-        handle.flush()
-        os.fsync(handle.fileno())
-    os.replace(tmp, path)
+    atomic_write(path, (json.dumps(data, indent=2, default=str) + "\n").encode("utf-8"))
 
 
 def current_manifest(workdir: Path, stage: StageSpec, fp: str) -> dict | None:
@@ -652,11 +650,16 @@ def _execute(spec, workdir, plan, record, *, force, progress, echo) -> dict[str,
                  + (" (it resumes this stage)" if stage.cls.resumable else ""))
             raise
         except Exception as exc:
+            from vtdata.files import io_problem
+
             seconds = round(time.perf_counter() - t0, 1)
             error = f"{type(exc).__name__}: {exc}"
-            (out_dir / "error.txt").write_text(traceback.format_exc())
+            with contextlib.suppress(OSError):  # best effort: the disk may be the problem
+                (out_dir / "error.txt").write_text(traceback.format_exc())
             entry.update(status="failed", seconds=seconds, error=error)
             record.update(status="failed", finished=_now(), failed_stage=stage.name, error=f"{stage.name}: {error}")
+            if io_problem(exc):
+                record["io_error"] = io_problem(exc)
             save()
             echo(f"-- {stage.name}: FAILED after {seconds:.1f} s: {error}")
             echo(f"   earlier stages' outputs are kept; traceback in {out_dir / 'error.txt'}; fix and rerun "

@@ -1,7 +1,8 @@
 """`vt run SPEC` and `vt lineage ARTIFACT` (wired into pipelines/cli.py with ``register(subparsers, common)``).
 
 Bad input (a spec that does not validate, an unknown stage in --only/--from/--set) raises ValueError (exit
-2); a stage that fails ends the run with exit status 1 after the summary; Ctrl-C exits 130 (rerun continues).
+2); a stage that fails ends the run with exit status 1 after the summary (74 when a write failed: a full disk,
+a read-only target); Ctrl-C exits 130 (rerun continues).
 """
 
 from __future__ import annotations
@@ -53,7 +54,9 @@ def cmd_run(args) -> dict[str, Any]:
     record["command"] = "run"
     if record["status"] == "failed":
         print(f"vt run: stage {record.get('failed_stage')} failed: {record.get('error')}", file=sys.stderr)
-        record["exit_code"] = 1
+        from vtdata.files import EXIT_IO
+
+        record["exit_code"] = EXIT_IO if record.get("io_error") else 1
     return record
 
 
