@@ -46,8 +46,10 @@ def collected(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def collected_two_workers(tmp_path_factory):
+    # One publish, at the end: with progress publishes every 10 s, a slower (busier) machine would also do
+    # more merges, so the time this takes would grow faster than the machine slows down.
     out = tmp_path_factory.mktemp("collect2") / "two"
-    collect(CONFIG, out, workers=2)
+    collect(CONFIG, out, workers=2, publish_every=3600)
     return out
 
 
@@ -153,21 +155,27 @@ def test_shards_from_two_machines_merge_into_the_single_run(collected, tmp_path)
         merge_datasets([tmp_path / "a"], tmp_path / "ab")
 
 
-def _spawn_collect(out: Path, resume: bool) -> subprocess.Popen:
+def _spawn_collect(out: Path, resume: bool, stop_after: int | None = None) -> subprocess.Popen:
+    """`vt collect` of CONFIG in its own process; with stop_after=K it stops once it has written K shards
+    (vtdata.files.pause_point), and says so in out's sibling file .pause."""
     args = [sys.executable, "-m", "pipelines.cli", "collect", "--policy", CONFIG.policy, "--peg",
             ",".join(CONFIG.pegs), "--episodes", str(CONFIG.episodes), "--seed", str(CONFIG.seed),
             "--max-steps", str(CONFIG.max_steps), "--image-size", str(CONFIG.image_size), "--out", str(out),
             "--publish-every", "0", "--quiet"]
+    env = dict(os.environ)
+    if stop_after is not None:
+        env.update(VT_PAUSE_AT=f"collect.shard-written#{stop_after}", VT_PAUSE_FILE=str(out.parent / ".pause"))
     return subprocess.Popen(args + (["--resume"] if resume else []), stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+                            stderr=subprocess.DEVNULL, env=env)
 
 
-def _kill_after(proc: subprocess.Popen, work: Path, shards: int, timeout: float = 120.0) -> None:
-    deadline = time.monotonic() + timeout
-    while len(finished_shards(work)) < shards:
+def _kill_when_stopped(proc: subprocess.Popen, out: Path) -> None:
+    """Kill -9 the collection once it has stopped at its pause point: the event, not a timer, decides."""
+    report = out.parent / ".pause"
+    while not report.exists():
         assert proc.poll() is None, "collection ended before it could be killed"
-        assert time.monotonic() < deadline
         time.sleep(0.05)
+    report.unlink()
     os.kill(proc.pid, signal.SIGKILL)
     proc.wait()
 
@@ -175,16 +183,16 @@ def _kill_after(proc: subprocess.Popen, work: Path, shards: int, timeout: float 
 def test_kill_9_keeps_a_loadable_dataset_and_resume_completes_it(collected, tmp_path):
     out = tmp_path / "killed"
     work = work_dir(out)
-    for resume, after in ((False, 1), (True, 3)):
-        _kill_after(_spawn_collect(out, resume), work, after)
+    for resume, stop_after, written in ((False, 1, 1), (True, 2, 3)):  # killed with 1, then 3 shards written
+        _kill_when_stopped(_spawn_collect(out, resume, stop_after), out)
         shards = finished_shards(work)
-        assert len(shards) >= after
+        assert len(shards) == written
         if out.exists():  # what was published loads, and holds only finished episodes
             ds = _load(out)
             assert 1 <= ds.num_episodes <= len(shards)
     with pytest.raises(ValueError, match="pass --resume"):
         collect(CONFIG, out)
-    assert _spawn_collect(out, resume=True).wait(timeout=300) == 0
+    assert _spawn_collect(out, resume=True).wait() == 0  # (pytest-timeout is the safety limit)
     for a, b in zip(_tables(collected[0]), _tables(out), strict=True):
         assert a.equals(b)
     assert not work.exists()
