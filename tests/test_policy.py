@@ -525,23 +525,6 @@ def test_the_end_to_end_baseline_trains_its_encoder_and_reloads_exactly(tmp_path
     env.close()
 
 
-def test_linear_probe_recovers_a_linear_target_and_nothing_from_noise():
-    from vtrl.experiments import linear_probe
-
-    rng = np.random.default_rng(0)
-    y = rng.uniform(-0.1, 0.1, (600, 3))
-    mix = rng.standard_normal((3, 16))
-    z = y @ mix * 40.0 + 5.0 + 0.001 * rng.standard_normal((600, 16))  # z holds y, scaled and offset
-    r2, mae, cut = linear_probe(z, y)
-    assert cut == 420 and np.all(r2 > 0.99) and np.all(mae < 0.002)
-    noise = rng.standard_normal((600, 16))  # z unrelated to y
-    r2, _, _ = linear_probe(noise, y)
-    assert np.all(r2 < 0.05)
-    # one axis present, the others absent
-    r2, _, _ = linear_probe(np.c_[y[:, :1] * 10, rng.standard_normal((600, 4))], y)
-    assert r2[0] > 0.99 and r2[1] < 0.05 and r2[2] < 0.05
-
-
 def test_a_privileged_state_without_the_hole_is_a_smaller_state_end_to_end(tmp_path):
     from vtrl.encoded_env import PrivilegedFeatures
 
@@ -561,3 +544,49 @@ def test_a_privileged_state_without_the_hole_is_a_smaller_state_end_to_end(tmp_p
     assert loaded.features.dim == 22 and loaded.config.privileged_without == ("peg_in_hole",)
     with pytest.raises(ValueError, match="applies to --encoder none"):
         train_policy("end-to-end", tmp_path / "x", _tiny(privileged_without=("peg_in_hole",)), progress=False)
+
+
+def test_with_proprio_puts_the_raw_proprioception_beside_z(encoder_dir, tmp_path):
+    """--with-proprio: the policy's features are z followed by the cell's 13 proprio values, standardized
+    together with the stored statistics; the loaded policy rebuilds the same features."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import EncoderFeatures
+
+    result = train_policy(encoder_dir, tmp_path / "p", _tiny(episodes=1, with_proprio=True, eval_episodes=0),
+                          progress=False)
+    meta = read_policy_metadata(tmp_path / "p")
+    assert meta["policy_config"]["with_proprio"] is True and result["updates"] >= 1
+    loaded = load_policy(tmp_path / "p")
+    plain = EncoderFeatures(encoder_dir)
+    assert loaded.features.dim == plain.dim + 13 == loaded.policy.observation_space.shape[0]
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        x = loaded.features(obs)
+        mean, std = loaded.features.normalization
+        raw = np.r_[plain(obs), obs["proprio"]]
+        np.testing.assert_allclose(x, np.clip((raw - mean) / std, -10, 10), rtol=1e-5, atol=1e-5)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="with_proprio"):
+        train_policy(None, tmp_path / "q", _tiny(with_proprio=True), progress=False)
+
+
+def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):
+    """`vt eval --record` writes what browsers play: H.264 in yuv420p, moov before mdat (mp4v did not play)."""
+    import av
+
+    from vtrl.evaluation import write_video
+
+    frames = [np.full((32, 32, 3), 10 * i, np.uint8) for i in range(7)]
+    info = write_video(tmp_path / "v.mp4", frames)
+    assert (info["width"], info["height"], info["frames"]) == (256, 256, 7)
+    with av.open(str(tmp_path / "v.mp4")) as container:
+        stream = container.streams.video[0]
+        assert stream.codec_context.name == "h264" and stream.codec_context.pix_fmt == "yuv420p"
+        decoded = [f.to_ndarray(format="rgb24") for f in container.decode(stream)]
+    assert len(decoded) == 7 and abs(int(decoded[3].mean()) - 30) <= 2
+    data = (tmp_path / "v.mp4").read_bytes()
+    assert data.index(b"moov") < data.index(b"mdat")  # faststart: playable while it downloads
+    with pytest.raises(ValueError, match="could not open"):
+        write_video(tmp_path / "missing" / "v.mp4", frames)

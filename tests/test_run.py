@@ -66,6 +66,7 @@ def actions(spec, workdir, **kw) -> dict[str, str]:
     (lambda s: None, ("collect.runtime.worker=2",), "collect.runtime.worker: unknown field of CollectRuntime"),
     (lambda s: None, ("trainrepr.epochs=2",), "no stage 'trainrepr' (did you mean 'train-repr'?)"),
     (lambda s: None, ("collect.seed",), "expected STAGE.FIELD=VALUE"),
+    (lambda s: None, ("pol-*.episodes=3",), "the pattern 'pol-*' matches no stage"),
     (lambda s: s["stages"][5].update(inputs={"model": "collect"}), (),
      "eval-repr.inputs.model: stage 'collect' makes a dataset, eval-repr needs a model"),
     (lambda s: s["stages"][5].update(inputs={"modle": "train-repr"}), (), "eval-repr.inputs.modle: eval-repr has no input"),
@@ -81,6 +82,16 @@ def test_spec_errors_name_the_field(edit, overrides, expected):
     with pytest.raises(SpecError) as info:
         spec_from_dict(data, path="tiny.yaml", overrides=overrides)
     assert expected in str(info.value)
+
+
+def test_a_set_pattern_sets_every_matching_stage():
+    """`--set 'train-*.FIELD=V'` sets the field of each stage whose name matches (the paper's budget is one
+    short list of overrides for a spec with many policy arms); the others keep theirs."""
+    spec = tiny("train-*.seed=7", "*-repr.batch_size=12")
+    by = {st.name: st for st in spec.stages}
+    assert by["train-repr"].config.seed == 7 and by["train-policy"].config.seed == 7
+    assert by["train-repr"].config.batch_size == 12 and by["eval-repr"].config.batch_size == 12
+    assert by["collect"].config.seed == 0 and by["train-policy"].config.batch_size == 8
 
 
 def test_a_stage_whose_code_is_missing_is_refused_only_when_used(monkeypatch):
@@ -365,6 +376,12 @@ def test_compare_tabulates_the_run_policies_from_their_records(story, tmp_path, 
     assert [cell.split(" ")[0] for cell in row[-5:-1]] == [f"{ev[k]}/{n}" for k in ("completed", "inserted",
                                                                                       "touched", "failed")]
     assert arm["dataset"]["immutable_id"] in text
+    stored = (out / "comparison.json").read_text()  # records name no path of this machine
+    assert str(story.workdir.parent) not in stored and str(story.workdir.parent) not in text
+    record = json.loads(stored)
+    assert record["run_dir"] == f"<outside the repository>/{story.workdir.name}"
+    assert record["arms"][0]["policy_dir"].startswith(record["run_dir"] + "/stages/train-policy/")
+    assert record["code_version"]["git_commit"] and "git_dirty" in record["code_version"]
     for png in ("training_curves.png", "outcomes.png"):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "Every evaluation" not in text and not (out / "evaluations.png").exists()  # one plain eval only

@@ -370,6 +370,11 @@ def test_eval_repr_cli_writes_eval_json_and_the_card(straight, dataset, tmp_path
     assert main(["eval-repr", "--model", str(model), "--dataset", str(dataset), "--quiet", "--json"]) == 0
     stored = json.loads((model / "eval.json").read_text())
     assert stored["frames"] > 0 and "flow_epe_px" in stored
+    # no path of this machine: the model by its weights, the dataset by reference or portable path
+    assert stored["model"] == f"<outside the repository>/{model.name}" and stored["dataset_path"] == stored["dataset"]
+    assert str(tmp_path) not in json.dumps(stored) and str(dataset.parent) not in json.dumps(stored)
+    assert stored["model_weights_sha256"] == read_metadata(model)["files"]["model.safetensors"]
+    assert stored["code_version"]["git_commit"]
     card = (model / "README.md").read_text()
     assert "rgb" in card and read_metadata(model)["dataset"]["immutable_id"] in card
 
@@ -401,8 +406,8 @@ def _without_feature(dataset, tmp_path, key):
 def test_missing_modality_or_label_is_refused_before_training(dataset, tmp_path):
     from vtmodels.train import SchemaMismatchError, check_dataset_for_model
 
-    no_depth = _without_feature(dataset, tmp_path, "observation.images.front_depth")
-    with pytest.raises(SchemaMismatchError, match=r"front_depth \(for the depth modality\).*--modalities"):
+    no_depth = _without_feature(dataset, tmp_path, "observation.depth")
+    with pytest.raises(SchemaMismatchError, match=r"observation\.depth \(for the depth modality\).*--modalities"):
         train(no_depth, tmp_path / "run", _config(), progress=False)
     assert not (tmp_path / "run").exists()
     check_dataset_for_model(no_depth, ModelConfig(modalities=("rgb", "ft", "proprio"), image_size=32))

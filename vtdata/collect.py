@@ -73,6 +73,7 @@ class CollectConfig:
     first_episode: int = 0  # episode indices first_episode .. first_episode + episodes - 1 (for shards)
     heuristic_share: float = 0.5  # mixed: probability that an episode is driven by the heuristic
     max_steps: int = 250  # 20 Hz steps per episode at most (12.5 s)
+    settle_steps: int = 0  # > 0: a completed episode goes on this many steps (the peg pressed on the floor)
     clearance_mm: float = 2.0
     image_size: int = 128
     tactile: bool = False  # tactile pads at the grasp: observation.tactile (see vtdata.cell.env)
@@ -100,6 +101,9 @@ class CollectConfig:
             raise ValueError(f"heuristic_share must be in [0, 1], got {self.heuristic_share!r}")
         if not (isinstance(self.max_steps, int) and 2 <= self.max_steps <= 5000):
             raise ValueError(f"max_steps must be a whole number in [2, 5000], got {self.max_steps!r}")
+        if not (isinstance(self.settle_steps, int) and not isinstance(self.settle_steps, bool)
+                and 0 <= self.settle_steps <= 100):
+            raise ValueError(f"settle_steps must be a whole number in [0, 100], got {self.settle_steps!r}")
         object.__setattr__(self, "tactile_size", tuple(self.tactile_size))
         if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
@@ -128,6 +132,8 @@ class CollectConfig:
     def cell_options(self, peg: str) -> dict:
         options = {"peg": peg, "clearance_mm": self.clearance_mm, "image_size": self.image_size,
                    "max_steps": self.max_steps}
+        if self.settle_steps:  # the collection, not the cell, ends a completed episode
+            options["terminate_on_completion"] = False
         if self.tactile:
             options.update(tactile=True, tactile_size=tuple(self.tactile_size), tactile_noise=self.tactile_noise)
         return options
@@ -140,6 +146,8 @@ class CollectConfig:
         else:  # collections without pads keep the dict (and so the pipeline fingerprint) they always had
             for key in ("tactile", "tactile_size", "tactile_noise"):
                 d.pop(key)
+        if not self.settle_steps:  # the same for collections that stop at completion
+            d.pop("settle_steps")
         return d
 
     @classmethod
@@ -161,7 +169,7 @@ def _env_for(config: CollectConfig, peg: str):
     from vtdata.cell.env import PegInsertionEnv
 
     key = (peg, config.clearance_mm, config.image_size, config.max_steps, config.tactile_taxels,
-           config.tactile_noise)
+           config.tactile_noise, config.settle_steps > 0)
     if key not in _envs:
         _envs[key] = PegInsertionEnv(**config.cell_options(peg))
     return _envs[key]
@@ -181,9 +189,15 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
     bodies, poses = renderer.render_segmentation(env.data), env.body_poses()
     columns: dict[str, list] = {key: [] for key in schema.features(config.image_size, config.tactile_taxels)}
     bound = env.config.max_displacement
+    completed_at = None
     while True:
         action = np.clip(np.asarray(policy.act(obs, info), dtype=np.float64), -bound, bound)
         next_obs, reward, terminated, truncated, next_info = env.step(action)
+        if config.settle_steps:  # the cell goes on after completion; the episode ends settle_steps later
+            if completed_at is None and next_info["completed"]:
+                completed_at = next_info["step"]
+            if completed_at is not None and next_info["step"] >= completed_at + config.settle_steps:
+                terminated = True
         next_bodies, next_poses = renderer.render_segmentation(env.data), env.body_poses()
         flow, valid = flow_from_kinematics(obs["depth"][..., 0], bodies, poses, next_poses, intrinsics,
                                            cam_to_world, depth1=next_obs["depth"][..., 0])
@@ -198,14 +212,16 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
             schema.DONE: np.array([done]),
             schema.SUCCESS: np.array([next_info["completed"]]),
             schema.FLOW: flow.astype(np.float32),
-            schema.FLOW_MASK: valid[..., None].astype(np.uint8),
+            schema.FLOW_MASK: valid[..., None].astype(bool),
             schema.CONTACT_NEXT: np.array([False]),  # computed from the F/T stream at merge time
             schema.PARTNER: np.array([-1], np.int64),  # ditto
             schema.PARTNER_SHIFT: np.array([0], np.int64),
             schema.TRUTH_CONTACT_NEXT: np.array([next_info["contact"]]),
             schema.TRUTH_PEG_POS: info["peg_pos_in_hole"].astype(np.float32),
             schema.TRUTH_PEG_QUAT: info["peg_quat_in_hole"].astype(np.float32),
-            schema.TRUTH_OUTCOME: np.array([Outcome[info["outcome"].upper()].value], np.int64),
+            # After the transition, as the other truth.* labels: an episode that completes ends on that step,
+            # so the outcome before it would never read "completed".
+            schema.TRUTH_OUTCOME: np.array([Outcome[next_info["outcome"].upper()].value], np.int64),
             schema.POLICY: np.array([schema.POLICY_IDS[policy_name]], np.int64),
         }
         if config.tactile:
@@ -224,7 +240,7 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
 def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
     """Write one episode as a finalized LeRobot dataset at `root` (which must not exist)."""
     pause_point("collect.writing-shard")
-    from lerobot.configs.video import DepthEncoderConfig, RGBEncoderConfig
+    from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import dataset_writer
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -239,17 +255,13 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
         robot_type="kuka_iiwa7", use_videos=True,
         # Per-episode encoding (not streaming): lerobot's streaming encoder updates quantile
         # histograms on every frame, where the per-episode path samples frames for stats; it
-        # costs 4.4 instead of 6.2 ms of CPU a frame. x265's ultrafast preset (still lossless)
-        # takes 4 ms a frame less than its default for a 1.8x larger depth video.
-        # x265 logs through its own stderr, not libav's: log-level=error keeps the terminal readable.
+        # costs 4.4 instead of 6.2 ms of CPU a frame. The one video is RGB (depth is an array).
         rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast"),
-        depth_encoder=DepthEncoderConfig(preset="ultrafast",
-                                         extra_options={"x265-params": "lossless=1:log-level=error"}),
         streaming_encoding=False, image_writer_threads=2,
     )
     task = schema.task_sentence(summary["peg"])
     n = summary["frames"]
-    written = [k for k in frames if k not in schema.DENSE_LABELS]
+    written = [k for k in frames if k not in schema.DENSE_COLUMNS]
     failed = _ImageWriteErrors()
     image_log = logging.getLogger("lerobot.datasets.image_writer")
     image_log.addFilter(failed)
@@ -273,7 +285,7 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
     finally:
         image_log.removeFilter(failed)
     # The dense labels go beside the shard; the merge adds them as columns.
-    np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_LABELS})
+    np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_COLUMNS})
     (root / "meta" / "vt_episode.json").write_text(json.dumps(summary))
 
 

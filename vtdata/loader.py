@@ -2,9 +2,9 @@
 
 `LeRobotDataset.__getitem__` converts Arrow rows to Python lists for every
 array feature (40-65 ms a frame for a 128 x 128 x 2 flow field) and seeks and
-decodes both videos for every frame. `TrainingSamples` instead works an episode
+decodes the video for every frame. `TrainingSamples` instead works an episode
 at a time: the first sample of an episode reads the episode's parquet columns
-once into numpy (`vtdata.merge.column_to_numpy`) and decodes its two video files
+once into numpy (`vtdata.merge.column_to_numpy`) and decodes its RGB video file
 sequentially once, then every frame of that episode is an in-memory slice. Each
 process (main or DataLoader worker) keeps its own LRU of decoded episodes,
 bounded in bytes (`cache_mb`); nothing is decoded before the first sample, so a
@@ -12,12 +12,11 @@ bounded in bytes (`cache_mb`); nothing is decoded before the first sample, so a
 
 Decoding matches lerobot's reader: RGB frames are picked by the same
 nearest-timestamp rule (`from_timestamp + timestamp`, tolerance 1e-4 s) and
-scaled as `uint8 -> float32 / 255`; depth is decoded as gray12le with PyAV and
-dequantized with lerobot's own `dequantize_depth` and the `DepthEncoderConfig`
-recorded in the feature's info (metres, i.e. `depth_output_unit="m"`). The RGB
-decoder is torchcodec when it is usable (faster than PyAV here, the same
-pixels), else PyAV; depth always uses PyAV (torchcodec has no 12-bit gray
-output, and lerobot falls back to PyAV for depth too).
+scaled as `uint8 -> float32 / 255`; depth (metres) is the observation.depth
+array column, read like the flow. The RGB decoder is torchcodec when it is
+usable (faster than PyAV here, the same pixels), else PyAV. (Datasets of the
+older layout, with a depth video, are rewritten by `vt label`, which decodes
+that video with `_decode_depth`: PyAV and lerobot's own dequantization.)
 
 Access patterns: sequential order and any order that stays within a few
 episodes at a time are cheap (each episode is decoded once per pass). A fully
@@ -55,9 +54,9 @@ VIDEO_BACKENDS = ("auto", "torchcodec", "pyav")
 # The parquet columns an episode load reads (the truth.* and info.* columns are not needed): the small ones
 # first (their timestamps say which video frames to decode), then the dense labels while the videos decode.
 _SMALL_COLUMNS = ("timestamp", schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
-_DENSE_COLUMNS = (schema.FLOW, schema.FLOW_MASK)
+_DENSE_COLUMNS = (schema.DEPTH, schema.FLOW, schema.FLOW_MASK)
 SAMPLE_KEYS = ("rgb", "depth", "ft", "proprio", "action", "flow", "flow_mask", "contact_next", "ee_next",
-               "touch_offset", "has_touch", "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
+               "touch_offset", "has_touch", "hole_offset", "has_hole", "ft_partner", "proprio_partner", "has_partner", "episode_index", "index")
 
 
 def touch_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -81,15 +80,47 @@ def touch_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray)
     return offset, valid
 
 
+HOLE_REACHED_TOLERANCE = 0.002  # m: the tip within this of the hole's floor counts as at the bottom (the cell's)
+
+
+def hole_targets(ee: np.ndarray, ee_next: np.ndarray, contact_next: np.ndarray, bottom_z: float,
+                 tolerance: float = HOLE_REACHED_TOLERANCE) -> tuple[np.ndarray, np.ndarray]:
+    """The hindsight hole target of every frame of one episode: where the robot's own insertion ended,
+    relative to the tip now.
+
+    The robot tells a completed insertion by itself: in a step t* whose next control cycle is in contact
+    (contact_next[t*] = 1, the F/T heuristic's label) the tip is at the hole's floor, |ee_next[t*][2] -
+    bottom_z| <= tolerance (the floor's height is the cell's fixture geometry, the same for every placement
+    of the box, like the hole's depth; no other surface the tip can press on is at that height: the box top
+    is 40 mm higher, the table beside the box 10 mm lower). The first such t* gives the hole's bottom, P =
+    ee_next[t*] (m, world), and every frame t of the episode gets P - ee[t] (valid 1), before and after
+    t*. Episodes that never get there have no target (0, valid 0). Only the robot's own records go in -
+    tip positions, its F/T contact label, the fixture's height: no simulator ground truth. The tip is at
+    most the clearance from the hole's axis at the bottom (1 mm at 2 mm clearance), so P is the hole's
+    position to that precision; a model that predicts P - ee from the current frame must find the hole in
+    the images."""
+    n = len(contact_next)
+    offset = np.zeros((n, 3), np.float32)
+    valid = np.zeros(n, np.float32)
+    ee_next = np.asarray(ee_next, np.float64).reshape(n, 3)
+    reached = (np.asarray(contact_next).reshape(n) > 0.5) & (np.abs(ee_next[:, 2] - bottom_z) <= tolerance)
+    hits = np.flatnonzero(reached)
+    if hits.size:
+        bottom = ee_next[hits[0]]
+        offset[:] = (bottom - np.asarray(ee, np.float64).reshape(n, 3)).astype(np.float32)
+        valid[:] = 1.0
+    return offset, valid
+
+
 def _required_features(height: int, width: int) -> dict[str, tuple[str, tuple | None]]:
     """feature -> (dtype, shape or None) that TrainingSamples needs, for images of height x width."""
     spec = schema.features(height)
-    out: dict[str, tuple[str, tuple | None]] = {schema.RGB: ("video", (height, width, 3)),
-                                                 schema.DEPTH: ("video", (height, width, 1))}
+    out: dict[str, tuple[str, tuple | None]] = {schema.RGB: ("video", (height, width, 3))}
     for key in (schema.STATE, schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER):
         out[key] = (spec[key]["dtype"], tuple(spec[key]["shape"]))
+    out[schema.DEPTH] = ("float32", (height, width, 1))
     out[schema.FLOW] = ("float32", (height, width, 2))
-    out[schema.FLOW_MASK] = ("uint8", (height, width, 1))
+    out[schema.FLOW_MASK] = ("bool", (height, width, 1))
     return out
 
 
@@ -102,20 +133,22 @@ class _EpisodeRef:
     start: int  # dataset_from_index
     stop: int  # dataset_to_index
     data_path: Path
-    video_paths: tuple[Path, Path]  # RGB, depth
-    video_ranges: tuple[tuple[float, float], tuple[float, float]]  # (from_timestamp, to_timestamp) each
+    video_path: Path  # RGB
+    video_range: tuple[float, float]  # (from_timestamp, to_timestamp)
 
 
 class _Episode:
     """One episode decoded into memory."""
 
     __slots__ = ("ref", "index", "state", "ft", "action", "flow", "flow_mask", "contact", "partner",
-                 "ee_next", "touch_offset", "has_touch", "rgb", "depth", "tactile", "nbytes")
+                 "ee_next", "touch_offset", "has_touch", "hole_offset", "has_hole", "rgb", "depth", "tactile",
+                 "nbytes")
 
     def nbytes_total(self) -> int:
         return sum(getattr(self, k).nbytes for k in ("index", "state", "ft", "action", "flow", "flow_mask",
                                                       "contact", "partner", "ee_next", "touch_offset",
-                                                      "has_touch", "rgb", "depth", "tactile")
+                                                      "has_touch", "hole_offset", "has_hole", "rgb", "depth",
+                                                      "tactile")
                    if getattr(self, k, None) is not None)
 
 
@@ -193,7 +226,8 @@ def _decode_rgb(path: Path, query_ts: np.ndarray, video_range: tuple[float, floa
 
 
 def _decode_depth(path: Path, query_ts: np.ndarray, depth_params: dict) -> np.ndarray:
-    """(n, 1, H, W) float32 metres, decoded and dequantized exactly as lerobot's reader does."""
+    """(n, 1, H, W) float32 metres from a LeRobot depth video (the older vt layout), decoded and dequantized
+    exactly as lerobot's reader does."""
     from lerobot.datasets.depth_utils import dequantize_depth
 
     arrays, stamps = _decode_pyav(path, float(query_ts.min()), float(query_ts.max()), "gray12le")
@@ -230,9 +264,9 @@ class TrainingSamples(Dataset):
     given, the dataset's images must be this many pixels square. `cache_mb`:
     bound on the decoded episodes each process keeps (at least one is always
     kept). `video_backend`: "auto" (torchcodec if usable, else PyAV),
-    "torchcodec" or "pyav", for RGB; depth always decodes with PyAV.
-    `decode_threads`: decode the videos in two threads while the dense labels'
-    parquet columns are read (threads live only during an episode load).
+    "torchcodec" or "pyav", for RGB. `decode_threads`: decode the video in a
+    thread while the dense columns (depth, flow, mask) are read from parquet
+    (the thread lives only during an episode load).
 
     A sample is a dict of tensors: rgb (3, H, W) float32 in [0, 1]; depth
     (1, H, W) float32 m; ft (32, 6); proprio (13,) = observation.state; action
@@ -241,6 +275,9 @@ class TrainingSamples(Dataset):
     end-effector position in the same episode (the last frame: its own);
     touch_offset (3,) m and has_touch () 1/0, the hindsight touch target
     (:func:`touch_targets`: where the tip first touches from here on);
+    hole_offset (3,) m and has_hole () 1/0, the hindsight hole target
+    (:func:`hole_targets`: where the robot's own insertion of this episode
+    ended, relative to the tip; `hole_bottom_z`: the height of the hole's floor);
     ft_partner (32, 6) and proprio_partner (13,) of frame label.misaligned_partner
     (this frame's own where there is none); has_partner () 1/0 (all float32);
     episode_index, index () int64. A dataset with observation.tactile adds
@@ -250,10 +287,19 @@ class TrainingSamples(Dataset):
     """
 
     def __init__(self, root: str | Path, episodes: Sequence[int] | None = None, *, image_size: int | None = None,
-                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto", decode_threads: bool = True):
+                 cache_mb: float = DEFAULT_CACHE_MB, video_backend: str = "auto", decode_threads: bool = True,
+                 hole_bottom_z: float | None = None):
+        from vtdata.cell.scene import HOLE_BOTTOM_Z
+
         self.root = Path(root)
+        self.hole_bottom_z = float(HOLE_BOTTOM_Z if hole_bottom_z is None else hole_bottom_z)
         info = read_info(self.root)
         features = info.get("features") or {}
+        if schema.LEGACY_DEPTH in features and schema.DEPTH not in features:
+            raise DatasetError(f"{self.root} is a vt dataset of the older layout: depth is the video "
+                               f"{schema.LEGACY_DEPTH} (stock LeRobot policies take it for an RGB camera), not "
+                               f"the {schema.DEPTH} array; rewrite it with `vt label {self.root} --out NEW_DIR` "
+                               f"(same labels, depth decoded once) or re-collect it with `vt collect`")
         missing = [k for k in (schema.RGB, schema.DEPTH, schema.FLOW, schema.FLOW_MASK, schema.STATE,
                                schema.FORCE_TORQUE, schema.ACTION, schema.CONTACT_NEXT, schema.PARTNER)
                    if k not in features]
@@ -267,11 +313,7 @@ class TrainingSamples(Dataset):
             if have_dtype != dtype or (shape is not None and have_shape != shape):
                 raise DatasetError(f"{self.root}: feature {key!r} is {have_dtype} {list(have_shape)}, vt's loader "
                                    f"needs {dtype} {list(shape or [])}; the dataset was not made by this version "
-                                   f"of `vt collect` (re-collect it)")
-        depth_info = features[schema.DEPTH].get("info") or {}
-        if not depth_info.get("is_depth_map"):
-            raise DatasetError(f"{self.root}: feature {schema.DEPTH!r} is not a depth map (its info lacks "
-                               f"is_depth_map: true); re-collect the dataset with `vt collect`")
+                                   f"of `vt collect` (re-collect it, or rewrite it with `vt label`)")
         if image_size is not None and (height, width) != (image_size, image_size):
             raise ValueError(f"{self.root} has {height}x{width} px images ({schema.RGB}); image_size={image_size} "
                              f"was asked for: pass image_size={height} or use a dataset collected with "
@@ -287,26 +329,23 @@ class TrainingSamples(Dataset):
         self.cache_bytes = int(cache_mb * 2**20)
         self.decode_threads = bool(decode_threads)
         self.video_backend = _default_backend() if video_backend == "auto" else video_backend
-        self._depth_params = _depth_params(depth_info)
 
         table = read_episodes(self.root)
         refs: dict[int, _EpisodeRef] = {}
-        keys = (schema.RGB, schema.DEPTH)
+        k = schema.RGB
         for ep in table.to_pylist():
             e = int(ep["episode_index"])
             try:
                 data = self.root / info["data_path"].format(chunk_index=ep["data/chunk_index"],
                                                             file_index=ep["data/file_index"])
-                videos = tuple(self.root / info["video_path"].format(
+                video = self.root / info["video_path"].format(
                     video_key=k, chunk_index=ep[f"videos/{k}/chunk_index"], file_index=ep[f"videos/{k}/file_index"])
-                    for k in keys)
-                ranges = tuple((float(ep[f"videos/{k}/from_timestamp"]), float(ep[f"videos/{k}/to_timestamp"]))
-                               for k in keys)
+                video_range = (float(ep[f"videos/{k}/from_timestamp"]), float(ep[f"videos/{k}/to_timestamp"]))
             except KeyError as exc:
                 raise DatasetError(f"{self.root}: meta/episodes lacks the column {exc.args[0]!r}; the dataset is "
                                    f"not a finalized LeRobot v3.0 video dataset (re-create or re-pull it)") from None
             refs[e] = _EpisodeRef(e, int(ep["length"]), int(ep["dataset_from_index"]), int(ep["dataset_to_index"]),
-                                  data, videos, ranges)  # type: ignore[arg-type]
+                                  data, video, video_range)
         self._refs = refs
         all_ids = sorted(refs)
         if episodes is None:
@@ -321,7 +360,7 @@ class TrainingSamples(Dataset):
             raise ValueError(f"no episodes selected from {self.root}")
         for e in chosen:
             ref = refs[e]
-            for path in (ref.data_path, *ref.video_paths):
+            for path in (ref.data_path, ref.video_path):
                 if not path.is_file():
                     raise DatasetError(f"{path} is missing (episode {e}); the dataset is incomplete: re-pull or "
                                        f"re-create it")
@@ -339,8 +378,7 @@ class TrainingSamples(Dataset):
         self._cache: OrderedDict[int, _Episode] = OrderedDict()
         self._cached_bytes = 0
         self._light: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()  # partner episodes' state, F/T
-        self.stats = {"episode_loads": 0, "load_seconds": 0.0, "parquet_seconds": 0.0, "rgb_seconds": 0.0,
-                      "depth_seconds": 0.0}
+        self.stats = {"episode_loads": 0, "load_seconds": 0.0, "parquet_seconds": 0.0, "rgb_seconds": 0.0}
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
@@ -386,6 +424,8 @@ class TrainingSamples(Dataset):
             "ee_next": _t(ep.ee_next[t]),
             "touch_offset": _t(ep.touch_offset[t]),
             "has_touch": torch.tensor(float(ep.has_touch[t]), dtype=torch.float32),
+            "hole_offset": _t(ep.hole_offset[t]),
+            "has_hole": torch.tensor(float(ep.has_hole[t]), dtype=torch.float32),
             "ft_partner": _t(ft_p),
             "proprio_partner": _t(state_p),
             "has_partner": torch.tensor(float(partner >= 0), dtype=torch.float32),
@@ -438,20 +478,17 @@ class TrainingSamples(Dataset):
         n = ref.length
         rows = self._read_rows(ref, self._small_columns)
         ts = rows["timestamp"].reshape(n).astype(np.float64)
-        (rgb_path, depth_path), (rgb_range, depth_range) = ref.video_paths, ref.video_ranges
+        rgb_path, rgb_range = ref.video_path, ref.video_range
         rgb_job = (_decode_rgb, rgb_path, rgb_range[0] + ts, rgb_range, self.video_backend)
-        depth_job = (_decode_depth, depth_path, depth_range[0] + ts, self._depth_params)
         dense_job = (self._read_rows, ref, _DENSE_COLUMNS)
         if self.decode_threads:
-            # Arrow and the video decoders release the GIL: the flow field's parquet decoding (one column,
-            # one core) overlaps the two videos'. The threads end with the load (nothing to inherit on fork).
-            with ThreadPoolExecutor(max_workers=2, thread_name_prefix="vt-load") as pool:
-                rgb_f, depth_f = pool.submit(_timed, *rgb_job), pool.submit(_timed, *depth_job)
-                (dense, dense_s), (rgb, rgb_s), (depth, depth_s) = _timed(*dense_job), rgb_f.result(), \
-                    depth_f.result()
+            # Arrow and the video decoder release the GIL: the dense columns' parquet decoding overlaps the
+            # video's. The thread ends with the load (nothing to inherit on fork).
+            with ThreadPoolExecutor(max_workers=1, thread_name_prefix="vt-load") as pool:
+                rgb_f = pool.submit(_timed, *rgb_job)
+                (dense, dense_s), (rgb, rgb_s) = _timed(*dense_job), rgb_f.result()
         else:
-            (dense, dense_s), (rgb, rgb_s), (depth, depth_s) = _timed(*dense_job), _timed(*rgb_job), \
-                _timed(*depth_job)
+            (dense, dense_s), (rgb, rgb_s) = _timed(*dense_job), _timed(*rgb_job)
         rows.update(dense)
         ep = _Episode()
         ep.ref = ref
@@ -469,18 +506,18 @@ class TrainingSamples(Dataset):
         ee = ep.state[:, :3]
         ep.ee_next = np.concatenate([ee[1:], ee[-1:]]) if n else ee.copy()
         ep.touch_offset, ep.has_touch = touch_targets(ee, ep.ee_next, ep.contact)
-        ep.rgb, ep.depth = rgb, depth
-        for path, frames, channels in ((rgb_path, ep.rgb, 3), (depth_path, ep.depth, 1)):
-            if tuple(frames.shape) != (n, channels, h, w):
-                raise DatasetError(f"{path}: decoded frames are {tuple(frames.shape[1:])}, the dataset's features "
-                                   f"say {(channels, h, w)}; the video does not match meta/info.json")
+        ep.hole_offset, ep.has_hole = hole_targets(ee, ep.ee_next, ep.contact, self.hole_bottom_z)
+        ep.rgb = rgb
+        ep.depth = np.ascontiguousarray(rows[schema.DEPTH].reshape(n, h, w, 1).transpose(0, 3, 1, 2), np.float32)
+        if tuple(rgb.shape) != (n, 3, h, w):
+            raise DatasetError(f"{rgb_path}: decoded frames are {tuple(rgb.shape[1:])}, the dataset's features "
+                               f"say {(3, h, w)}; the video does not match meta/info.json")
         ep.nbytes = ep.nbytes_total()
         s = self.stats
         s["episode_loads"] += 1
         s["load_seconds"] += time.perf_counter() - started
         s["parquet_seconds"] += dense_s
         s["rgb_seconds"] += rgb_s
-        s["depth_seconds"] += depth_s
         return ep
 
     def _frame_numeric(self, ep: _Episode, index: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:

@@ -4,10 +4,11 @@ Six checks, each "ok", "warn" or "fail" with a one-line detail that carries the 
 
 - structure: a finalized LeRobot v3.0 dataset (vtdata.store.check_dataset_dir: readable parquet files,
   counts that agree), episode video spans as long as the episodes, and the stock LeRobotDataset opens
-  it and decodes its first and last frames.
+  it and decodes its first and last frames, each feature with the dtype and shape info.json implies
+  (vtdata.schema.stock_load).
 - schema: every feature of vtdata.schema.features(image size) with its dtype and shape, in info.json
-  and as a data column; the `vt` block of info.json (config, code_version, label parameters, camera
-  intrinsics and extrinsics). Extra features are allowed.
+  and as a data column; the `vt` block (meta/vt.json; info.json in older datasets: config, code_version,
+  label parameters, camera intrinsics and extrinsics). Extra features are allowed.
 - values: no NaN/inf in any floating column; |action| within the cell's bound; the F/T window
   shape; timestamp = frame_index / fps; contiguous episode, frame and global indices.
 - flow: three tests of the optical-flow label.
@@ -434,8 +435,18 @@ def _open_with_lerobot(root: Path, info: dict) -> str:
             raise ValueError(f"it sees {n} frames and {ds.num_episodes} episodes, info.json says "
                              f"{info['total_frames']} and {info['total_episodes']}")
         shape = None
+        declared = {k: f for k, f in info["features"].items() if isinstance(f, dict) and "shape" in f}
         for i in sorted({0, n - 1}):
             item = ds[i]
+            wrong = []
+            for key, spec in declared.items():
+                if key in item and hasattr(item[key], "dtype"):
+                    dtype, want = schema.stock_load(spec)
+                    have = (str(item[key].dtype).removeprefix("torch."), tuple(item[key].shape))
+                    if have != (dtype, want):
+                        wrong.append(f"{key} loads as {have[0]} {have[1]}, info.json implies {dtype} {want}")
+            if wrong:
+                raise ValueError("; ".join(wrong))
             if schema.RGB in item:
                 rgb = item[schema.RGB]
                 shape = tuple(rgb.shape)
@@ -470,6 +481,9 @@ def _schema(ctx: _Context) -> Check:
             missing.append(key)
     if missing:
         problems.append(f"missing from info.json: {', '.join(missing)}")
+    if schema.DEPTH in missing and schema.LEGACY_DEPTH in found:
+        problems.append(f"depth is the video {schema.LEGACY_DEPTH} of an older vt layout (stock LeRobot policies "
+                        f"take it for an RGB camera): rewrite the dataset with `vt label DIR --out NEW_DIR`")
     problems += wrong
 
     # The data files hold every non-video feature as a column with the right element type.
@@ -501,7 +515,7 @@ def _schema(ctx: _Context) -> Check:
     vt = info.get("vt")
     vt_problems = []
     if not isinstance(vt, dict):
-        vt_problems.append("info.json has no vt block")
+        vt_problems.append("no vt block (meta/vt.json)")
         vt = {}
     for key in ("config", "code_version"):
         if not vt.get(key):

@@ -8,9 +8,9 @@ cell):
   depth (S, S, 1) m, ft (32, 6), proprio (13,)) goes through a :class:`vtmodels.train.FrozenEncoder`
   under ``torch.no_grad`` in eval mode and comes out as z, a ``Box(z_dim)`` float32 vector. The encoder
   runs once per env step and its weights never change: TRPO differentiates every policy parameter, so a
-  frozen encoder must sit outside the policy (see shared/reference/rl-and-hub.md); the rollout buffer
-  holds z. At construction the env must provide every modality the encoder was trained on, and its image
-  size must be the encoder's (no silent resizing of what the policy sees).
+  frozen encoder must sit outside the policy (sb3-contrib's TRPO fails on parameters without gradients);
+  the rollout buffer holds z. At construction the env must provide every modality the encoder was trained
+  on, and its image size must be the encoder's (no silent resizing of what the policy sees).
 * :class:`PrivilegedFeatures` / :class:`PrivilegedState` (``--encoder none``) - the upper-bound baseline:
   a 25-d low-dimensional state with simulator ground truth a real robot would not have, namely
   (each with a fixed scale, listed in ``PRIVILEGED_LAYOUT``)
@@ -35,6 +35,7 @@ The end-to-end baseline (the encoder trained together with the policy) is vtrl.e
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Any
 
@@ -124,6 +125,7 @@ def as_encoder_batches(observations: list[dict], modalities) -> dict:
 
 
 NORMALIZATION_FILE = "z_normalization.json"
+PROPRIO_SIZE = 13  # the cell's proprio observation (vtdata.cell.env.PROPRIO_DIM)
 Z_CLIP = 10.0
 
 
@@ -148,13 +150,19 @@ class EncoderFeatures:
     so the policy's Tanh MLP sees inputs of unit scale (raw z of a trained encoder has per-dimension means
     up to about 10 and spreads of 0.2-3.5). When `encoder` is a directory holding ``z_normalization.json``
     (a policy's encoder copy), that file is used unless `normalization` is given.
+
+    `proprio` (vt's option, off by default): the features are z followed by the raw proprioception (13: the
+    tip's position, velocity, orientation and angular velocity, the robot's own kinematics), standardized
+    together. z carries the tip's position only to about 1.6 mm (the probe's R^2 0.999 of the height over a
+    100 mm range), coarser than the hole's 1 mm clearance.
     """
 
     kind = "encoder"
 
-    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None):
+    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False):
         from vtmodels.train import FrozenEncoder
 
+        self.proprio = bool(proprio)
         if isinstance(encoder, (str, os.PathLike)):
             if normalization is None:
                 normalization = read_normalization(encoder)
@@ -166,7 +174,8 @@ class EncoderFeatures:
             p.requires_grad_(False)
         self.config = encoder.config
         self.modalities = tuple(encoder.config.modalities)
-        self.dim = int(encoder.z_dim)
+        self.z_dim = int(encoder.z_dim)
+        self.dim = self.z_dim + (PROPRIO_SIZE if self.proprio else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
         if normalization is not None:
@@ -183,6 +192,9 @@ class EncoderFeatures:
     def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
         size = (self.encoder.metadata or {}).get("tactile_size")
         check_encoder_for_space(self.config, space, where, tuple(size) if size else None)
+        if self.proprio and (not isinstance(space, gym.spaces.Dict) or "proprio" not in space.spaces):
+            raise EncoderMismatchError(f"the policy's features take the raw proprioception beside z but {where} has "
+                                       f"no proprio observation")
 
     def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
         return self.batch([obs])[0]
@@ -194,26 +206,39 @@ class EncoderFeatures:
         with torch.no_grad():
             z = self.encoder(as_encoder_batches(observations, self.modalities))
         z = z.detach().cpu().numpy().astype(np.float32, copy=False)
+        if self.proprio:
+            z = np.concatenate([z, np.stack([np.asarray(o["proprio"], np.float32) for o in observations])], axis=1)
         if self.normalization is not None:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.dim,
-                "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
+        out = {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.z_dim,
+               "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
+        if self.proprio:
+            out["proprio"] = True
+        return out
 
 
 class PrivilegedFeatures:
     """The privileged low-dimensional state (see the module docstring): ``features(obs, info) -> (25,)``.
 
     `without`: names of PRIVILEGED_LAYOUT parts left out (a control: e.g. ("peg_in_hole",) keeps
-    everything but where the hole is).
+    everything but where the hole is). `hole_noise_mm`: the hole's position is known only to within a
+    horizontal error drawn once per episode, N(0, hole_noise_mm^2) per axis, added to the peg_in_hole part
+    (as a perception error would be: constant over the episode); :meth:`new_episode` draws it from the
+    episode's generator. It measures how large an error in where the hole is the policy can make up for by
+    touch - the tolerance a representation's probe error must meet.
     """
 
     kind = "privileged"
 
-    def __init__(self, without=()):
+    def __init__(self, without=(), hole_noise_mm: float = 0.0):
+        self.hole_noise_mm = float(hole_noise_mm)
+        if not (math.isfinite(self.hole_noise_mm) and self.hole_noise_mm >= 0):
+            raise ValueError(f"hole_noise_mm must be >= 0, got {hole_noise_mm!r}")
+        self.hole_error = np.zeros(3)
         names = [n for n, _, _ in PRIVILEGED_LAYOUT]
         without = tuple(without)
         unknown = [w for w in without if w not in names]
@@ -233,13 +258,19 @@ class PrivilegedFeatures:
             raise EncoderMismatchError(f"the privileged state needs the cell's proprio and ft observations; {where} "
                                        f"has {list(getattr(space, 'spaces', {})) or type(space).__name__}")
 
+    def new_episode(self, rng: np.random.Generator) -> None:
+        """Draw this episode's error in the hole's position (nothing drawn without hole noise)."""
+        self.hole_error = np.zeros(3)
+        if self.hole_noise_mm > 0:
+            self.hole_error[:2] = rng.normal(0.0, self.hole_noise_mm / 1000.0, 2)
+
     def __call__(self, obs: dict, info: dict) -> np.ndarray:
         if info is None or "peg_pos_in_hole" not in info:
             raise ValueError("the privileged state needs the cell's info (peg_pos_in_hole, goal_pos)")
         p = np.asarray(obs["proprio"], np.float64)
         tip = p[:3]
         parts = {
-            "peg_in_hole": np.asarray(info["peg_pos_in_hole"], np.float64),
+            "peg_in_hole": np.asarray(info["peg_pos_in_hole"], np.float64) + self.hole_error,
             "goal_minus_tip": np.asarray(info["goal_pos"], np.float64) - tip,
             "tip_velocity": p[3:6],
             "tip_quaternion": p[6:10],
@@ -254,6 +285,8 @@ class PrivilegedFeatures:
                "layout": [{"name": n, "size": k, "scale": s} for n, k, s in self.layout]}
         if self.without:
             out["without"] = list(self.without)
+        if self.hole_noise_mm:
+            out["hole_noise_mm"] = self.hole_noise_mm
         return out
 
 
@@ -288,8 +321,11 @@ class PrivilegedState(gym.Wrapper):
         self.features.check(env.observation_space)
         self.observation_space = self.features.space
 
-    def reset(self, **kwargs):
-        obs, info = self.env.reset(**kwargs)
+    def reset(self, *, seed=None, options=None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        if self.features.hole_noise_mm:
+            # the episode's own generator (from its reset seed), so training episodes are reproducible
+            self.features.new_episode(np.random.default_rng([int(seed or 0), 7]))
         return self.features(obs, info), info
 
     def step(self, action):
@@ -297,16 +333,19 @@ class PrivilegedState(gym.Wrapper):
         return self.features(obs, info), reward, terminated, truncated, info
 
 
-def make_features(encoder, device: str = "cpu"):
-    """EncoderFeatures for a checkpoint directory / FrozenEncoder, PrivilegedFeatures for None / "none"; an
-    existing feature map (including vtrl.end_to_end.RawFeatures) as it is."""
+def make_features(encoder, device: str = "cpu", proprio: bool = False):
+    """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
+    `proprio`), PrivilegedFeatures for None / "none"; an existing feature map (including
+    vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio) pair names both (subprocess workers)."""
     from .end_to_end import RawFeatures
 
     if encoder is None or (isinstance(encoder, str) and encoder == "none"):
         return PrivilegedFeatures()
     if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures, RawFeatures)):
         return encoder
-    return EncoderFeatures(encoder, device)
+    if isinstance(encoder, tuple):
+        encoder, proprio = encoder
+    return EncoderFeatures(encoder, device, proprio=proprio)
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:
