@@ -319,7 +319,9 @@ def test_a_real_dataset_and_model_go_through_xet_both_ways(hub, real_dataset, re
         routes = [path for _, path in _requests_since(hub, start)]
         commit = hub.repo(f"me/real-{kind}", repo_type=repo_type).commits[pushed["commit"]]
         large = _large(commit, suffixes)
-        local = {p.relative_to(src).as_posix(): p for p in src.rglob("*") if p.is_file()}
+        # what a user sees: a training folder's own bookkeeping (.checkpoint/, .vt-lock) is not pushed
+        local = {p.relative_to(src).as_posix(): p for p in src.rglob("*")
+                 if p.is_file() and not any(part.startswith(".") for part in p.relative_to(src).parts)}
         expected = {rel for rel in local if rel.endswith(suffixes)}
         assert set(large) == expected and expected, (kind, sorted(large), sorted(expected))
         for rel, blob in large.items():  # a pointer to exactly the local bytes, rebuilt from Xet chunks

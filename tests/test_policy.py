@@ -234,7 +234,11 @@ def test_checkpoint_files_metadata_and_logs(trained, encoder_dir):
                  "eval.jsonl", "training_curve.png", "README.md", "encoder/checkpoint.json",
                  "encoder/model.safetensors"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
-    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp") or p.name.startswith(".")]
+    assert not [p for p in out.rglob("*") if p.name.endswith(".tmp")]
+    # the only hidden entries are the trainer's lock and the committed checkpoint: one generation and its pointer
+    assert {p.name for p in out.iterdir() if p.name.startswith(".")} <= {".vt-lock", ".checkpoint"}
+    area = sorted(p.name for p in (out / ".checkpoint").iterdir())
+    assert len(area) == 2 and area[0] == "current" and area[1].startswith("gen-"), area
     meta = read_policy_metadata(out)
     enc_meta = json.loads((encoder_dir / "checkpoint.json").read_text())
     assert meta["kind"] == "policy" and meta["peg"] == "square" and meta["image_size"] == 32 and meta["seed"] == 0
