@@ -173,6 +173,11 @@ stages:
   - {name: pol-hole-shape100-s0, kind: train-policy, inputs: {model: repr-hole}, config: {<<: *policy, shaping: 100.0}}
   - {name: eval-hole-shape100-s0, kind: eval, inputs: {policy: pol-hole-shape100-s0}, config: *eval,
      runtime: *workers}
+  # the encoder's own hole estimate (its hole head on z) beside z: the privileged state's form, from the robot's data
+  - {name: pol-hole-est-shape100-s0, kind: train-policy, inputs: {model: repr-hole},
+     config: {<<: *policy, shaping: 100.0, with_hole_estimate: true}}
+  - {name: eval-hole-est-shape100-s0, kind: eval, inputs: {policy: pol-hole-est-shape100-s0}, config: *eval,
+     runtime: *workers}
 
   # --- how large an error in the hole's position touch can make up for (privileged state + per-episode noise)
   - {name: pol-priv-noise2, kind: train-policy, inputs: {model: none}, config: {<<: *policy, hole_noise_mm: 2.0}}

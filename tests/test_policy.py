@@ -576,6 +576,45 @@ def test_with_proprio_puts_the_raw_proprioception_beside_z(encoder_dir, tmp_path
         train_policy(None, tmp_path / "q", _tiny(with_proprio=True), progress=False)
 
 
+def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(encoder_dir, tmp_path):
+    """--with-hole-estimate: the features are z followed by the frozen hole head's output on that z (3 numbers),
+    standardized together; the loaded policy rebuilds them; an encoder without a hole head is refused by name."""
+    import torch
+
+    from vtdata.cell.env import PegInsertionEnv
+    from vtmodels.model import ModelConfig
+    from vtmodels.train import FrozenEncoder, TrainConfig, train
+    from vtrl.encoded_env import EncoderFeatures, EncoderMismatchError
+
+    with pytest.raises(EncoderMismatchError, match="no hole head.*--hole-weight"):
+        EncoderFeatures(encoder_dir, hole_estimate=True)
+    enc = tmp_path / "enc-hole"
+    train(encoder_dir.parent / "ds", enc, TrainConfig(model=ModelConfig(z_dim=16, image_size=32, hole_weight=1.0),
+                                                       epochs=1, batch_size=8), progress=False)
+    result = train_policy(enc, tmp_path / "p", _tiny(episodes=1, with_hole_estimate=True, eval_episodes=0),
+                          progress=False)
+    meta = read_policy_metadata(tmp_path / "p")
+    assert meta["policy_config"]["with_hole_estimate"] is True and result["updates"] >= 1
+    loaded = load_policy(tmp_path / "p")
+    assert loaded.features.dim == 16 + 3 == loaded.policy.observation_space.shape[0]
+    frozen = FrozenEncoder(enc)
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        x = loaded.features(obs)
+        z = EncoderFeatures(enc)(obs)  # raw z: the training folder has no z normalization
+        with torch.no_grad():
+            hole = frozen.model.hole_head(torch.as_tensor(z)[None])[0]
+        raw = np.r_[z, hole.numpy()]
+        mean, std = loaded.features.normalization
+        np.testing.assert_allclose(x, np.clip((raw - mean) / std, -10, 10), rtol=1e-4, atol=1e-4)
+        assert not np.allclose(hole.numpy(), 0)  # a real head's output, not padding
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="with_hole_estimate"):
+        train_policy(None, tmp_path / "q", _tiny(with_hole_estimate=True), progress=False)
+
+
 def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):
     """`vt eval --record` writes what browsers play: H.264 in yuv420p, moov before mdat (mp4v did not play)."""
     import av

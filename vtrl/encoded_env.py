@@ -126,6 +126,7 @@ def as_encoder_batches(observations: list[dict], modalities) -> dict:
 
 NORMALIZATION_FILE = "z_normalization.json"
 PROPRIO_SIZE = 13  # the cell's proprio observation (vtdata.cell.env.PROPRIO_DIM)
+HOLE_ESTIMATE_SIZE = 3  # EncoderFeatures(hole_estimate=True): the hole head's offset (x, y, z)
 Z_CLIP = 10.0
 
 
@@ -155,14 +156,22 @@ class EncoderFeatures:
     tip's position, velocity, orientation and angular velocity, the robot's own kinematics), standardized
     together. z carries the tip's position only to about 1.6 mm (the probe's R^2 0.999 of the height over a
     100 mm range), coarser than the hole's 1 mm clearance.
+
+    `hole_estimate` (vt's option, off by default; an encoder trained with ``hole_weight``): the features end
+    with the encoder's own hole head on z, the hindsight hole offset it predicts (3 numbers, where the hole's
+    bottom is relative to the tip, in units of 5 cm), standardized with the rest. The head is part of the
+    frozen representation and learned from the robot's own completed insertions only; the policy gets the
+    estimate in the form the privileged state gives the truth, so a policy need not learn to decode z first.
     """
 
     kind = "encoder"
 
-    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False):
+    def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
+                 hole_estimate: bool = False):
         from vtmodels.train import FrozenEncoder
 
         self.proprio = bool(proprio)
+        self.hole_estimate = bool(hole_estimate)
         if isinstance(encoder, (str, os.PathLike)):
             if normalization is None:
                 normalization = read_normalization(encoder)
@@ -175,7 +184,11 @@ class EncoderFeatures:
         self.config = encoder.config
         self.modalities = tuple(encoder.config.modalities)
         self.z_dim = int(encoder.z_dim)
-        self.dim = self.z_dim + (PROPRIO_SIZE if self.proprio else 0)
+        if self.hole_estimate and getattr(encoder.model, "hole_head", None) is None:
+            raise EncoderMismatchError("the policy's features take the encoder's hole estimate (with_hole_estimate, "
+                                       "--with-hole-estimate) but this encoder has no hole head: train one with "
+                                       "--hole-weight W (ModelConfig.hole_weight), or leave the option off")
+        self.dim = self.z_dim + (PROPRIO_SIZE if self.proprio else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
         if normalization is not None:
@@ -204,10 +217,13 @@ class EncoderFeatures:
         import torch
 
         with torch.no_grad():
-            z = self.encoder(as_encoder_batches(observations, self.modalities))
-        z = z.detach().cpu().numpy().astype(np.float32, copy=False)
+            zt = self.encoder(as_encoder_batches(observations, self.modalities))
+            hole = self.encoder.model.hole_head(zt) if self.hole_estimate else None
+        z = zt.detach().cpu().numpy().astype(np.float32, copy=False)
         if self.proprio:
             z = np.concatenate([z, np.stack([np.asarray(o["proprio"], np.float32) for o in observations])], axis=1)
+        if hole is not None:
+            z = np.concatenate([z, hole.detach().cpu().numpy().astype(np.float32, copy=False)], axis=1)
         if self.normalization is not None:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
@@ -218,6 +234,8 @@ class EncoderFeatures:
                "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
         if self.proprio:
             out["proprio"] = True
+        if self.hole_estimate:
+            out["hole_estimate"] = True
         return out
 
 
@@ -333,10 +351,11 @@ class PrivilegedState(gym.Wrapper):
         return self.features(obs, info), reward, terminated, truncated, info
 
 
-def make_features(encoder, device: str = "cpu", proprio: bool = False):
+def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
-    `proprio`), PrivilegedFeatures for None / "none"; an existing feature map (including
-    vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio) pair names both (subprocess workers)."""
+    `proprio`, the encoder's hole estimate when `hole_estimate`), PrivilegedFeatures for None / "none"; an
+    existing feature map (including vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio) or
+    (directory, proprio, hole_estimate) tuple names them together (subprocess workers)."""
     from .end_to_end import RawFeatures
 
     if encoder is None or (isinstance(encoder, str) and encoder == "none"):
@@ -344,8 +363,9 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False):
     if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures, RawFeatures)):
         return encoder
     if isinstance(encoder, tuple):
-        encoder, proprio = encoder
-    return EncoderFeatures(encoder, device, proprio=proprio)
+        encoder, proprio, *rest = encoder
+        hole_estimate = bool(rest[0]) if rest else hole_estimate
+    return EncoderFeatures(encoder, device, proprio=proprio, hole_estimate=hole_estimate)
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

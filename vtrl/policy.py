@@ -159,6 +159,7 @@ class PolicyConfig:
     hole_noise_mm: float = 0.0  # --encoder none: per-episode error in the hole's position (std per axis, mm)
     box_range_mm: float | None = None  # box placements within +-this of the cell's range centre (None: the cell's)
     with_proprio: bool = False  # a frozen encoder: the policy sees z and the raw proprioception
+    with_hole_estimate: bool = False  # a frozen encoder with a hole head: the policy also sees its hole estimate
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -189,6 +190,8 @@ class PolicyConfig:
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
         if not isinstance(self.with_proprio, bool):
             raise ValueError(f"with_proprio must be true or false, got {self.with_proprio!r}")
+        if not isinstance(self.with_hole_estimate, bool):
+            raise ValueError(f"with_hole_estimate must be true or false, got {self.with_hole_estimate!r}")
         if not isinstance(self.completion_credit, bool):
             raise ValueError(f"completion_credit must be true or false, got {self.completion_credit!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
@@ -251,6 +254,8 @@ class PolicyConfig:
             d.pop("box_range_mm")
         if not d["with_proprio"]:
             d.pop("with_proprio")
+        if not d["with_hole_estimate"]:
+            d.pop("with_hole_estimate")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
@@ -591,7 +596,7 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
             return EncodedDummyVecEnv(fns, features)
         return DummyVecEnv(fns)
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
-        ((str(encoder_dir), config.with_proprio) if encoder_dir is not None else None)
+        ((str(encoder_dir), config.with_proprio, config.with_hole_estimate) if encoder_dir is not None else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
                              config.reward_scale, 1, credit, shaping) for j in range(config.envs)]
     from vtdata.files import call_dying_with_parent  # a worker ends with the trainer (kill -9 included)
@@ -685,7 +690,8 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
     policy = model.policy
     policy.set_training_mode(False)
     if meta["encoder"]["kind"] == "encoder":
-        features = EncoderFeatures(directory / ENCODER_DIR, device, proprio=config.with_proprio)
+        features = EncoderFeatures(directory / ENCODER_DIR, device, proprio=config.with_proprio,
+                                   hole_estimate=config.with_hole_estimate)
         copied = meta["files"].get(f"{ENCODER_DIR}/model.safetensors")
         if copied != meta["encoder"]["weights_sha256"]:
             raise RuntimeError(f"{directory}: the copied encoder's weights ({copied}) are not the ones the policy "
@@ -828,6 +834,9 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
     if config.with_proprio and enc_dir is None:
         raise ValueError("with_proprio (--with-proprio) applies to a frozen encoder: the privileged state and the "
                          "end-to-end baseline see the proprioception already")
+    if config.with_hole_estimate and enc_dir is None:
+        raise ValueError("with_hole_estimate (--with-hole-estimate) applies to a frozen encoder with a hole head "
+                         "(vt train-repr --hole-weight W)")
     if is_end_to_end(encoder):
         from .end_to_end import RawFeatures
 
@@ -838,7 +847,7 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         identity = features.describe()
     else:
         identity = encoder_identity(enc_dir, enc_ref)
-        features = make_features(enc_dir, proprio=config.with_proprio)
+        features = make_features(enc_dir, proprio=config.with_proprio, hole_estimate=config.with_hole_estimate)
     config = with_encoder_sensors(config, features)
     if stored is not None:
         diffs = config_differences(stored["policy_config"], config.to_dict())
