@@ -186,13 +186,20 @@ def cmd_bench_train(args) -> dict[str, Any]:
                          repeats=args.repeats, episodes=args.episodes, max_steps=args.max_steps,
                          progress=None if quiet else (lambda m: print(m, file=sys.stderr)))
     m, lo = result["model"], result["loader"]
-    sps = m["samples_per_s"]
-    print(f"full model, batch {m['batch_size']}, {m['image_size']} px, {m['threads']} threads, "
-          f"{m['parameters']:,} parameters (medians of {m['repeats']} x {m['steps']} steps):")
-    print(f"  PyTorch default (NCHW)   {sps['default_nchw']:7.1f} samples/s")
-    print(f"  vt (channels_last)       {sps['vt_channels_last']:7.1f} samples/s  "
-          f"({m['speedup_vs_default']:.2f}x default, {m['vs_reference']:.2f}x the released model's "
-          f"{m['reference_samples_per_s']:.0f})")
+    sps, vs, fl, gf = m["samples_per_s"], m["vs_reference"], m["mflop_per_sample"], m["gflop_per_s"]
+    print(f"training step, batch {m['batch_size']}, {m['image_size']} px, {m['threads']} threads "
+          f"(medians of {m['repeats']} alternating runs x {m['steps']} steps):")
+    print(f"  reference (released layers, NCHW)  {sps['reference']:7.1f} samples/s  {gf['reference']:6.1f} GFLOP/s")
+    print(f"  vt, PyTorch default (NCHW)         {sps['vt_default_nchw']:7.1f} samples/s  "
+          f"{gf['vt_default_nchw']:6.1f} GFLOP/s  ({vs['vt_default_nchw']:.2f}x reference)")
+    print(f"  vt (channels_last)                 {sps['vt_channels_last']:7.1f} samples/s  "
+          f"{gf['vt_channels_last']:6.1f} GFLOP/s  ({vs['vt_channels_last']:.2f}x reference, "
+          f"{m['channels_last_vs_default']:.2f}x vt default)")
+    for name in ("reference", "vt"):
+        print(f"  {name + ':':10} {m['parameters'][name]:,} parameters, {fl[name]['forward']:.1f} MFLOP a sample "
+              f"forward, {fl[name]['forward_backward']:.1f} forward + backward; bound "
+              f"{m['bound_samples_per_s'][name]:.0f} samples/s at this machine's {m['matmul_gflop_per_s']:.0f} "
+              f"GFLOP/s dense matmul")
     ls = lo["samples_per_s"]
     print(f"training with vt's loader on {lo['dataset']} ({lo['frames']} frames, {lo['image_size']} px, "
           f"batch {lo['batch_size']}):")
@@ -203,13 +210,30 @@ def cmd_bench_train(args) -> dict[str, Any]:
     return result
 
 
+BENCH_TRAIN_DESCRIPTION = """\
+Training samples/s at --batch-size and --image-size, three variants timed side by side on one
+fixed batch with the same threads, runs alternating, medians reported: a reference model built
+layer for layer like the authors' released one (vtmodels/reference.py: 1,435,256 parameters
+at 128 px, its losses, Adam; PyTorch's default layout, NCHW eager), vt's full model in that
+layout, and vt's model in its own layout (channels_last). Then training with vt's loader
+against the same batches held in memory. Without --dataset a temporary dataset is collected.
+
+--json, key "model": samples_per_s and runs (every run) per variant (reference, vt_default_nchw,
+vt_channels_last); vs_reference (each vt variant's median / the reference's);
+channels_last_vs_default; parameters (reference, vt); mflop_per_sample (reference, vt: forward,
+forward_backward; convolutions and matrix products counted by FlopCounterMode); gflop_per_s per
+variant (samples/s x forward_backward); matmul_gflop_per_s (this machine's dense fp32 rate, same
+run) and bound_samples_per_s (that rate / forward_backward, per model). Key "loader":
+samples_per_s (memory, loader), runs, cold_loader_samples_per_s, loader_over_memory,
+slowdown_percent.
+"""
+
+
 def add_bench_train(bench_subparsers, common: argparse.ArgumentParser) -> None:
     b = bench_subparsers.add_parser(
-        "train", parents=[common], help="representation-training samples/s: model layout and loader vs memory",
-        description="Training samples/s of the full model at --batch-size and --image-size in PyTorch's default "
-                    "layout and in vt's (channels_last), next to the released model's 76 samples/s; and "
-                    "training with vt's loader against the same batches held in memory. Without --dataset a "
-                    "temporary dataset is collected. Runs alternate; medians are reported.")
+        "train", parents=[common],
+        help="representation-training samples/s: vt's model beside the released layers; loader vs memory",
+        formatter_class=argparse.RawDescriptionHelpFormatter, description=BENCH_TRAIN_DESCRIPTION)
     b.add_argument("--dataset", default=None, metavar="REF", help="a vt dataset directory or NAME@VERSION")
     b.add_argument("--batch-size", type=positive_int, default=64)
     b.add_argument("--image-size", type=positive_int, default=128)

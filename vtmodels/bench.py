@@ -1,16 +1,24 @@
 """`vt bench train`: representation-training samples/s, measured side by side in one run.
 
-1. model: the full model (all four modalities, PoE, every head and loss) trained at ``batch_size`` and
-   ``image_size`` on one fixed in-memory batch: PyTorch's default layout (NCHW, eager - what a plain port
-   of the released code runs) against vt's trainer layout (channels_last, the same computation). Both next
-   to the authors' released model on this 2-core machine, ~76 samples/s at batch 64, 128 px (figure from
-   the representation issue; 592 MFLOP a sample forward and backward).
+1. model: three training loops on one fixed in-memory batch, at the same ``batch_size``, ``image_size``
+   and thread count, alternating (reference, vt default, vt channels_last, reference, ...):
+
+   * ``reference``: :class:`vtmodels.reference.ReferenceModel`, the released model built layer for layer
+     (1,435,256 parameters at 128 px), its losses and Adam, in PyTorch's default layout (NCHW, eager) -
+     what a plain port of the released code runs;
+   * ``vt_default_nchw``: vt's full model (all four modalities, PoE, every head and loss) in that layout;
+   * ``vt_channels_last``: vt's model in vt's trainer layout (channels_last, the same computation).
+
+   Reported: per-run and median samples/s, the ratios vt / reference, FLOPs per sample of both models
+   (forward, and forward + backward, counted by :func:`count_flops`), the GFLOP/s each variant achieves,
+   and the bound: the dense fp32 matmul rate of this machine measured in the same run, and the samples/s
+   each model would reach if all its FLOPs ran at that rate.
 2. loader: training steps with batches from vt's loader (TrainingSamples, episode-block shuffled global
    batches assembled in the trainer's background thread, decoded episodes cached) against the same
    batches held in memory, through the trainer's own step. "cold" repeats the loader run from an empty
    cache (what the first epoch pays for decoding).
 
-Runs alternate (A, B, A, B, ...) and medians are reported, so drift on a shared machine hits both.
+Runs alternate and medians are reported, so drift on a shared machine hits every variant alike.
 """
 
 from __future__ import annotations
@@ -23,8 +31,6 @@ from pathlib import Path
 from typing import Any, Callable
 
 import torch
-
-REFERENCE_SAMPLES_PER_S = 76.0  # authors' released model, batch 64, 128 px, this 2-core machine (issue text)
 
 
 def synthetic_batch(batch_size: int, image_size: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -77,7 +83,7 @@ class _Trainer:
         return float(terms["total"].detach())
 
 
-def _timed_steps(trainer: _Trainer, batches) -> tuple[float, int]:
+def _timed_steps(trainer, batches) -> tuple[float, int]:
     started = time.perf_counter()
     n = 0
     for raw in batches:
@@ -86,13 +92,82 @@ def _timed_steps(trainer: _Trainer, batches) -> tuple[float, int]:
     return time.perf_counter() - started, n
 
 
+def count_flops(run: Callable[[], torch.Tensor | None]) -> int:
+    """FLOPs of the convolutions (transposed too) and matrix products executed by ``run()``.
+
+    Counted by torch.utils.flop_counter.FlopCounterMode: 2 FLOPs per multiply-accumulate; a backward pass
+    inside ``run`` is counted too (the gradients it really computes: none for an input that needs none).
+    Element-wise work (activations, biases, losses, the optimizer) is not counted - it is a few % of the
+    convolutions here.
+    """
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as counter:
+        run()
+    return int(counter.get_total_flops())
+
+
+def model_flops_per_sample(image_size: int, batch_size: int = 2) -> dict[str, dict[str, float]]:
+    """MFLOP per sample, forward and forward + backward of the training loss, of the reference and vt's model.
+
+    Counted on a batch of ``batch_size`` (even: half the reference's rows are its unpaired samples) and
+    divided by it; layout does not change the count. vt's forward includes the misaligned pair (its F/T and
+    proprio encoders run twice per row); the reference runs each row once, as the released trainer did.
+    """
+    from vtmodels.losses import compute_losses
+    from vtmodels.model import ModelConfig, MultimodalModel
+    from vtmodels.reference import ReferenceModel, reference_batch, reference_losses
+    from vtmodels.train import prepare_batch
+
+    raw = synthetic_batch(batch_size, image_size)
+    config = ModelConfig(image_size=image_size)
+    vt_model = MultimodalModel(config).train()
+    vt_batch = prepare_batch(raw, _identity_stats(config), config, channels_last=False)
+    ref_model = ReferenceModel(image_size).train()
+    ref_batch = reference_batch(raw)
+
+    def counts(forward, loss) -> dict[str, float]:
+        fwd = count_flops(forward)
+        both = count_flops(lambda: loss(forward()).backward())
+        return {"forward": fwd / batch_size / 1e6, "forward_backward": both / batch_size / 1e6}
+
+    return {"reference": counts(lambda: ref_model(ref_batch), lambda o: reference_losses(o, ref_batch)["total"]),
+            "vt": counts(lambda: vt_model(vt_batch), lambda o: compute_losses(o, vt_batch, config)["total"])}
+
+
+def matmul_gflop_per_s(size: int = 1024, repeats: int = 5) -> float:
+    """The best fp32 rate of a size x size matmul at the current thread count: the machine's dense bound."""
+    g = torch.Generator().manual_seed(0)
+    a, b = torch.randn(size, size, generator=g), torch.randn(size, size, generator=g)
+    a @ b  # warm-up
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        a @ b
+        best = min(best, time.perf_counter() - started)
+    return 2 * size ** 3 / best / 1e9
+
+
+MODEL_VARIANTS = ("reference", "vt_default_nchw", "vt_channels_last")
+
+
 def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, repeats: int = 3,
                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Time the reference model and vt's model in both layouts side by side (see the module docstring).
+
+    Keys: ``samples_per_s`` (medians) and ``runs`` (every run's rate) per variant; ``vs_reference``: each vt
+    variant's median over the reference's; ``channels_last_vs_default``; ``parameters`` per model;
+    ``mflop_per_sample`` per model (``forward``, ``forward_backward``); ``gflop_per_s`` per variant
+    (median samples/s x forward + backward FLOPs); ``matmul_gflop_per_s`` (this machine's dense fp32 rate,
+    best of 5, same threads) and ``bound_samples_per_s`` per model (that rate / forward + backward FLOPs).
+    """
     from vtmodels.model import ModelConfig
+    from vtmodels.reference import ReferenceTrainer
 
     config = ModelConfig(image_size=image_size)
     raw = synthetic_batch(batch_size, image_size)
-    trainers = {"default_nchw": _Trainer(config, channels_last=False),
+    trainers = {"reference": ReferenceTrainer(image_size),
+                "vt_default_nchw": _Trainer(config, channels_last=False),
                 "vt_channels_last": _Trainer(config, channels_last=True)}
     for t in trainers.values():  # warm-up: first-call allocations and oneDNN primitive creation
         t.step(raw)
@@ -105,13 +180,20 @@ def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, rep
             if progress:
                 progress(f"model round {r + 1}/{repeats}: {name} {n / seconds:.1f} samples/s")
     med = {k: statistics.median(v) for k, v in rates.items()}
-    params = sum(p.numel() for p in trainers["vt_channels_last"].model.parameters())
+    flops = model_flops_per_sample(image_size)
+    model_of = {"reference": "reference", "vt_default_nchw": "vt", "vt_channels_last": "vt"}
+    matmul = matmul_gflop_per_s()
     return {"batch_size": batch_size, "image_size": image_size, "steps": steps, "repeats": repeats,
-            "parameters": params, "samples_per_s": med, "runs": rates,
-            "speedup_vs_default": med["vt_channels_last"] / med["default_nchw"],
-            "reference_samples_per_s": REFERENCE_SAMPLES_PER_S,
-            "vs_reference": med["vt_channels_last"] / REFERENCE_SAMPLES_PER_S,
-            "threads": torch.get_num_threads()}
+            "threads": torch.get_num_threads(),
+            "parameters": {"reference": sum(p.numel() for p in trainers["reference"].model.parameters()),
+                           "vt": sum(p.numel() for p in trainers["vt_channels_last"].model.parameters())},
+            "samples_per_s": med, "runs": rates,
+            "vs_reference": {k: med[k] / med["reference"] for k in ("vt_default_nchw", "vt_channels_last")},
+            "channels_last_vs_default": med["vt_channels_last"] / med["vt_default_nchw"],
+            "mflop_per_sample": flops,
+            "gflop_per_s": {k: med[k] * flops[model_of[k]]["forward_backward"] / 1e3 for k in med},
+            "matmul_gflop_per_s": matmul,
+            "bound_samples_per_s": {m: matmul * 1e3 / f["forward_backward"] for m, f in flops.items()}}
 
 
 def bench_loader(root: Path, batch_size: int = 64, steps: int = 8, repeats: int = 3, seed: int = 0,
