@@ -9,6 +9,7 @@ holds a policy already, a resume with other settings) raises ValueError before a
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 from pipelines.argtypes import non_negative_int, number, positive_int
 from typing import Any
@@ -135,8 +136,14 @@ def cmd_probe(args) -> dict[str, Any]:
     if directory is None:
         raise ValueError(f"--encoder {args.encoder!r}: the probe needs a representation checkpoint (a folder from "
                          f"`vt train-repr`, a policy's encoder/ copy or NAME@VERSION of the model store)")
+    policy = None
+    if args.policy is not None:
+        policy = Path(args.policy).expanduser()
+        if not (policy / "checkpoint.json").is_file():
+            raise ValueError(f"--policy {args.policy}: not a trained policy (no checkpoint.json); give a folder "
+                             f"from `vt train-policy --out`")
     result = probe_encoder(directory, episodes=args.episodes, steps=args.steps, seed=args.seed, peg=args.peg,
-                           progress=not args.quiet)
+                           progress=not args.quiet, policy=policy)
     print(format_probe(result))
     result.update(command="probe", encoder=args.encoder)
     return result
@@ -248,6 +255,10 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     pr.add_argument("--steps", type=positive_int, default=40, help="steps per episode at most (default: 40)")
     pr.add_argument("--seed", type=non_negative_int, default=99, help="episode seed (default: 99)")
     pr.add_argument("--peg", type=peg, default="square")
+    pr.add_argument("--policy", default=None, metavar="DIR",
+                    help="a trained policy (vt train-policy --out) drives the episodes, deterministic, instead of the "
+                         "random and heuristic policies: the probe on the states that policy visits (give --encoder "
+                         "DIR/encoder and --steps of its episodes, e.g. 200)")
     pr.set_defaults(func=cmd_probe)
 
     if bench_subparsers is None:

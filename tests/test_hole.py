@@ -156,6 +156,35 @@ def test_probe_is_split_by_episode_and_needs_placements():
         probe_features(np.zeros((6, 2)), np.zeros((6, 3)), np.array([0, 0, 1, 1, 2, 2]))
 
 
+def test_hole_head_scores_by_hand():
+    """Three frames: errors 3-4-5 (5 mm), 0 and 6-8-10 (10 mm); the second is near the hole, the third in
+    contact: overall 5 mm, near 0, in contact 10; no contact frame gives None."""
+    from vtrl.probe import hole_head_scores
+
+    pred = np.array([[0.003, 0.004], [0.010, -0.020], [0.0, 0.0]])
+    truth = np.array([[0.0, 0.0], [0.010, -0.020], [0.006, 0.008]])
+    target = np.array([[0.05, 0.0, 0.03], [0.01, 0.0, 0.005], [0.0, 0.03, 0.0]])
+    out = hole_head_scores(pred, truth, target, np.array([False, False, True]))
+    assert out["xy_error_mm"] == pytest.approx(5.0) and out["near_frames"] == 1
+    assert out["near_xy_error_mm"] == pytest.approx(0.0) and out["contact_xy_error_mm"] == pytest.approx(10.0)
+    assert hole_head_scores(pred, truth, target, np.zeros(3, bool))["contact_xy_error_mm"] is None
+
+
+def test_probe_frames_driven_by_a_trained_policy(tmp_path):
+    """--policy: the episodes are the trained policy's own (here: privileged, deterministic), every frame with
+    the truth and the world vector from the tip to the hole's axis, which is the hole-frame position's
+    negative horizontally (the box is not rotated)."""
+    from vtrl.policy import PolicyConfig, train_policy
+    from vtrl.probe import collect_probe_frames
+
+    out = tmp_path / "p"
+    train_policy(None, out, PolicyConfig(peg="square", episodes=1, max_steps=8, image_size=32, steps_per_update=16,
+                                         batch_size=8, eval_episodes=0), progress=False)
+    data = collect_probe_frames(lambda obs, info: np.zeros(2, np.float32), episodes=2, steps=6, seed=3,
+                                cell_options={"image_size": 32}, policy=out)
+    assert data["z"].shape == (12, 2) and list(np.unique(data["episode"])) == [0, 1]
+    np.testing.assert_allclose(data["to_hole_xy"], -data["target"][:, :2], atol=2e-3)
+    assert data["contact"].dtype == bool
 # ------------------------------------------------------------------------------------------ RL parts
 def test_completion_credit_hand_computed():
     """gamma 0.9, time limit 10: completing at step 8 leaves 2 steps, credit 10 (0.9 + 0.81) = 17.1."""

@@ -141,9 +141,12 @@ def probe_features(z: np.ndarray, target: np.ndarray, episode: np.ndarray, *, fi
 
 
 def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed: int = 99, peg: str = "square",
-                         cell_options: dict | None = None, progress: bool = False) -> dict[str, np.ndarray]:
-    """z (features(obs, info)), the tip in the hole frame (m) and the episode id of every frame of `episodes`
-    fresh episodes (see the module docstring)."""
+                         cell_options: dict | None = None, progress: bool = False,
+                         policy: str | Path | None = None) -> dict[str, np.ndarray]:
+    """z (features(obs, info)), the tip in the hole frame (m), the episode id, the horizontal vector from the
+    tip to the hole's axis in the world (m), whether the tool touched the box, of every frame of `episodes`
+    fresh episodes (see the module docstring). `policy`: a trained policy's directory drives every episode
+    (deterministic) instead of the random and heuristic policies - the states that policy visits."""
     from tqdm import tqdm
 
     from vtdata.cell.env import PegInsertionEnv
@@ -152,13 +155,18 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
 
     options = {"peg": peg, "max_steps": steps, **(cell_options or {})}
     env = PegInsertionEnv(**options)
-    zs, targets, ids = [], [], []
+    zs, targets, ids, to_hole, contact = [], [], [], [], []
+    if policy is not None:
+        from .policy import make_policy_runner
     try:
         for k in tqdm(range(episodes), desc="probe", unit="ep", disable=not progress, leave=False):
             env_seed, rng = episode_seeds(seed, k)
             obs, info = env.reset(seed=env_seed)
-            policy = make_policy("heuristic" if k % 2 else "random", env.config.max_displacement)
-            policy.reset(rng, info)
+            if policy is None:
+                driver = make_policy("heuristic" if k % 2 else "random", env.config.max_displacement)
+            else:
+                driver = make_policy_runner(str(policy), env)
+            driver.reset(rng, info)
             if hasattr(features, "new_episode"):
                 features.new_episode(rng)
             done = False
@@ -166,18 +174,41 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
                 zs.append(np.asarray(features(obs, info), np.float32))
                 targets.append(np.asarray(info["peg_pos_in_hole"], np.float64))
                 ids.append(k)
-                obs, _r, terminated, truncated, info = env.step(policy.act(obs, info))
+                to_hole.append(np.asarray(info["hole_pos"], np.float64)[:2] - np.asarray(obs["proprio"], np.float64)[:2])
+                contact.append(bool(info.get("contact", False)))
+                obs, _r, terminated, truncated, info = env.step(driver.act(obs, info))
                 done = terminated or truncated
     finally:
         env.close()
-    return {"z": np.asarray(zs), "target": np.asarray(targets), "episode": np.asarray(ids)}
+    return {"z": np.asarray(zs), "target": np.asarray(targets), "episode": np.asarray(ids),
+            "to_hole_xy": np.asarray(to_hole).reshape(-1, 2), "contact": np.asarray(contact, bool)}
+
+
+def hole_head_scores(pred_xy: np.ndarray, truth_xy: np.ndarray, target: np.ndarray,
+                     contact: np.ndarray) -> dict[str, Any]:
+    """The encoder's own hole estimate against the truth, no fit: the mean horizontal error (mm) of
+    `pred_xy` (the hole head's offset from the tip to the hole's bottom, m) against `truth_xy` (tip to the
+    hole's axis, m) over all frames, near the hole (NEAR_M, by `target`, the tip in the hole frame) and in
+    contact with the box; None where no frame qualifies."""
+    err = 1e3 * np.linalg.norm(np.asarray(pred_xy, np.float64) - np.asarray(truth_xy, np.float64), axis=1)
+    target = np.asarray(target, np.float64)
+    near = (np.linalg.norm(target[:, :2], axis=1) <= NEAR_M) & (target[:, 2] <= NEAR_M)
+    contact = np.asarray(contact, bool)
+
+    def mean(mask):
+        return round(float(err[mask].mean()), 2) if mask.any() else None
+
+    return {"frames": int(len(err)), "xy_error_mm": mean(np.ones(len(err), bool)),
+            "near_frames": int(near.sum()), "near_xy_error_mm": mean(near),
+            "contact_frames": int(contact.sum()), "contact_xy_error_mm": mean(contact)}
 
 
 def probe_encoder(encoder_dir: str | Path, *, episodes: int = 300, steps: int = 40, seed: int = 99,
                   peg: str = "square", fit_share: float = 0.7, ridge: float = 1.0, mlp: bool = True,
-                  progress: bool = False) -> dict[str, Any]:
+                  progress: bool = False, policy: str | Path | None = None) -> dict[str, Any]:
     """The probe of a representation checkpoint (or a policy's encoder copy): raw z, no standardization
-    beyond the probe's own."""
+    beyond the probe's own. An encoder with a hole head also gets that head's own estimate scored
+    (``hole_head``: hole_head_scores). `policy`: the episodes are driven by that trained policy."""
     import torch
 
     from .encoded_env import EncoderFeatures
@@ -190,10 +221,19 @@ def probe_encoder(encoder_dir: str | Path, *, episodes: int = 300, steps: int = 
     if "tactile" in features.modalities:
         options.update(tactile=True, tactile_size=tuple(size or (16, 16)))
     data = collect_probe_frames(features, episodes=episodes, steps=steps, seed=seed, peg=peg, cell_options=options,
-                                progress=progress)
+                                progress=progress, policy=policy)
     result = probe_features(data["z"], data["target"], data["episode"], fit_share=fit_share, ridge=ridge, seed=seed,
                             mlp=mlp)
+    head = getattr(features.encoder.model, "hole_head", None)
+    if head is not None:
+        from vtmodels.losses import TOUCH_SCALE_M
+
+        with torch.no_grad():
+            pred = head(torch.as_tensor(data["z"], dtype=torch.float32)).numpy().astype(np.float64) * TOUCH_SCALE_M
+        result["hole_head"] = hole_head_scores(pred[:, :2], data["to_hole_xy"], data["target"], data["contact"])
     result.update(peg=peg, seed=seed, steps=steps, z_dim=int(features.dim), modalities=list(features.modalities))
+    if policy is not None:
+        result["policy"] = str(policy)
     return result
 
 
@@ -209,4 +249,11 @@ def format_probe(result: dict[str, Any]) -> str:
                          f"horizontal {s['xy_error_mm']:.1f} mm (the mean: {s['xy_baseline_mm']:.1f}; near the hole "
                          + (f"{s['near_xy_error_mm']:.1f} mm" if s.get("near_xy_error_mm") is not None else "-")
                          + ")")
+    h = result.get("hole_head")
+    if h:
+        def mm(v):
+            return "-" if v is None else f"{v:.1f} mm"
+        lines.append(f"  the encoder's hole head (no fit): horizontal {mm(h['xy_error_mm'])}, near the hole "
+                     f"{mm(h['near_xy_error_mm'])} ({h['near_frames']} frames), in contact "
+                     f"{mm(h['contact_xy_error_mm'])} ({h['contact_frames']} frames)")
     return "\n".join(lines)
