@@ -377,3 +377,23 @@ def test_overfit_tiny_batch():
         final = compute_losses(model(batch), batch, cfg)["total"].item()
     assert all(math.isfinite(h) for h in history)
     assert final < history[0] / 10, (history[0], final, history[-5:])
+
+
+def test_flow_length_is_vector_norm_with_its_gradient_and_zero_gradient_at_zero():
+    """The written-out flow length gives vector_norm's values and gradients (3-4 -> 5 by hand, and random
+    flows), and a zero gradient, not NaN, where the flow is 0; other channel counts are refused."""
+    from vtmodels.losses import flow_length
+
+    d = torch.zeros(1, 2, 1, 2)
+    d[0, 0, 0, 0], d[0, 1, 0, 0] = 3.0, 4.0
+    assert flow_length(d)[0, 0, 0].tolist() == [5.0, 0.0]
+    g = torch.randn(3, 2, 5, 7, generator=torch.Generator().manual_seed(0))
+    g[0, :, 0, 0] = 0.0
+    a, b = g.clone().requires_grad_(True), g.clone().requires_grad_(True)
+    flow_length(a).sum().backward()
+    torch.linalg.vector_norm(b, dim=1, keepdim=True).sum().backward()
+    torch.testing.assert_close(flow_length(g), torch.linalg.vector_norm(g, dim=1, keepdim=True))
+    torch.testing.assert_close(a.grad, b.grad)
+    assert torch.isfinite(a.grad).all() and a.grad[0, :, 0, 0].abs().sum() == 0
+    with pytest.raises(ValueError, match="2 channels"):
+        flow_length(torch.zeros(1, 3, 2, 2))

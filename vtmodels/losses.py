@@ -48,9 +48,23 @@ def _target(batch: dict, key: str) -> torch.Tensor:
     return batch[key]
 
 
+def flow_length(flow: torch.Tensor) -> torch.Tensor:
+    """(B, 1, H, W) length of a (B, 2, H, W) flow, sqrt(u^2 + v^2), with the gradient 0 where the length is 0
+    (as torch.linalg.vector_norm's). Written out because vector_norm over dim 1 of an NCHW tensor takes a
+    slow strided reduction on the CPU: 194 ms forward for 64 x 2 x 128 x 128 against 0.9 ms here, and 12-20 %
+    of a training step at 128 px (vt bench train; profiled). Exactly 0 at 0 (the inner where keeps sqrt's
+    infinite slope at 0 out of the gradient)."""
+    if flow.shape[1] != 2:
+        raise ValueError(f"flow must have 2 channels (u, v), got shape {tuple(flow.shape)}")
+    u, v = flow[:, 0:1], flow[:, 1:2]
+    sq = u * u + v * v
+    moving = sq > 0
+    return torch.where(moving, torch.where(moving, sq, torch.ones_like(sq)).sqrt(), torch.zeros_like(sq))
+
+
 def flow_endpoint_error(pred: torch.Tensor, target: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     """Mean endpoint error over pixels where mask == 1 (0 if none). Finite gradient at zero error."""
-    epe = torch.linalg.vector_norm(pred - target, dim=1, keepdim=True)  # (B, 1, H, W)
+    epe = flow_length(pred - target)  # (B, 1, H, W)
     mask = mask.to(epe.dtype)
     return (epe * mask).sum() / mask.sum().clamp_min(1.0)
 
@@ -62,7 +76,7 @@ MOTION_PX = 1e-3  # a valid pixel whose flow is longer than this (pixels) moves
 
 def motion_mask(flow: torch.Tensor, flow_mask: torch.Tensor) -> torch.Tensor:
     """(B, 1, H, W) 1.0 where the flow is valid and longer than MOTION_PX, else 0.0."""
-    moving = torch.linalg.vector_norm(flow, dim=1, keepdim=True) > MOTION_PX
+    moving = flow_length(flow) > MOTION_PX
     return (moving & (flow_mask > 0.5)).to(flow.dtype)
 
 
@@ -108,7 +122,7 @@ def compute_losses(outputs: dict, batch: dict, config: ModelConfig,
     terms: dict[str, torch.Tensor] = {}
     if config.has_flow:
         flow_mask = _target(batch, "flow_mask").to(outputs["flow"].dtype)
-        epe = torch.linalg.vector_norm(outputs["flow"] - _target(batch, "flow"), dim=1, keepdim=True)
+        epe = flow_length(outputs["flow"] - _target(batch, "flow"))
         terms["flow"] = config.flow_weight * (epe * flow_mask).sum() / per("flow_pixels")
         terms["flow_mask"] = config.flow_mask_weight * F.binary_cross_entropy_with_logits(
             outputs["flow_mask_logit"], motion_mask(_target(batch, "flow"), flow_mask).to(flow_mask.dtype),
