@@ -251,7 +251,7 @@ def cmd_collect(args) -> dict:
         config = CollectConfig(
             policy=args.policy, pegs=tuple(args.peg), episodes=args.episodes, seed=args.seed,
             first_episode=args.first_episode, heuristic_share=args.heuristic_share, max_steps=args.max_steps,
-            settle_steps=args.settle_steps,
+            settle_steps=args.settle_steps, explore_with=args.explore_with, explore_steps=args.explore_steps,
             clearance_mm=args.clearance_mm, image_size=args.image_size,
             tactile=args.tactile, tactile_size=args.tactile_size, tactile_noise=args.tactile_noise,
             contact=ContactParams(on_force=args.contact_on_n, off_force=args.contact_off_n),
@@ -324,6 +324,16 @@ def cmd_merge(args) -> dict:
                             vt_meta={"merged_from": [str(p.resolve()) for p in sources]})
     print(f"wrote {args.out}: {result['episodes']} episodes, {result['frames']} frames from {len(sources)} datasets")
     return {"command": "merge", "out": args.out, **result}
+
+
+def _step_range(text: str) -> tuple[int, int]:
+    try:
+        lo, hi = (int(v) for v in text.split(":"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not LO:HI (two whole numbers, e.g. 0:80)") from None
+    if not 0 <= lo <= hi:
+        raise argparse.ArgumentTypeError(f"{text!r}: need 0 <= LO <= HI")
+    return lo, hi
 
 
 # --- vt bench ---------------------------------------------------------------------
@@ -479,6 +489,12 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a completed episode goes on N more steps, the peg pressed on the hole's floor, so that the "
                          "robot's own F/T contact at the floor's height marks the completion (the hindsight hole "
                          "target needs it; default: 0, stop at completion)")
+    co.add_argument("--explore-with", default=None, metavar="POLICY_DIR",
+                    help="--policy explore: a trained policy (vt train-policy --out, deterministic) drives the first "
+                         "phase instead of random motion, then the heuristic inserts: the data holds the states that "
+                         "policy visits, each labelled by the insertion that follows")
+    co.add_argument("--explore-steps", type=_step_range, default=(0, 80), metavar="LO:HI",
+                    help="--policy explore: steps of the first phase, drawn per episode in [LO, HI] (default: 0:80)")
     co.add_argument("--clearance-mm", type=positive_float, default=2.0)
     co.add_argument("--image-size", type=positive_int, default=128)
     co.add_argument("--tactile", action="store_true",

@@ -421,3 +421,49 @@ def test_potential_shaping_hand_computed():
     assert reward == pytest.approx(1.0 + 0.99 * -0.8 + 0.9)
     w.env = Inner({"peg_pos_in_hole": [0.0, 0.0, -0.039]}, True)
     assert w.step(None)[1] == pytest.approx(1.0 + 0.0 + 0.8)
+
+
+def test_explore_with_a_trained_policy_drives_the_first_steps_then_the_heuristic(tmp_path):
+    """--explore-with: the first explore_steps actions of every episode are the trained policy's own
+    (replayed here from the same seeds), the rest the heuristic's; the dataset records the policy's weights;
+    bad combinations are refused before anything is created."""
+    import pyarrow.parquet as pq
+
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.collect import CollectConfig, collect
+    from vtdata.labels import AlignmentParams
+    from vtdata.seeding import episode_seeds
+    from vtrl.policy import PolicyConfig, make_policy_runner, read_policy_metadata, train_policy
+
+    pol = tmp_path / "pol"
+    train_policy(None, pol, PolicyConfig(peg="square", episodes=1, max_steps=8, image_size=16, steps_per_update=16,
+                                         batch_size=8, eval_episodes=0), progress=False)
+    config = CollectConfig(policy="explore", pegs=("square",), episodes=2, seed=4, max_steps=10, image_size=16,
+                           explore_with=str(pol), explore_steps=(3, 3), alignment=AlignmentParams(seed=0))
+    assert config.to_dict()["explore_with_weights"] == read_policy_metadata(pol)["files"]["model.safetensors"]
+    assert CollectConfig.from_dict(config.to_dict()) == config
+    collect(config, tmp_path / "ds", workers=1)
+    actions = {}
+    for f in sorted((tmp_path / "ds" / "data").rglob("*.parquet")):
+        t = pq.read_table(f, columns=["episode_index", "action"])
+        for e, a in zip(t.column("episode_index").to_pylist(), t.column("action").to_pylist()):
+            actions.setdefault(e, []).append(a)
+    env = PegInsertionEnv(peg="square", image_size=16, max_steps=10)
+    try:
+        for e in (0, 1):
+            env_seed, rng = episode_seeds(4, e)
+            obs, info = env.reset(seed=env_seed)
+            runner = make_policy_runner(str(pol), env)
+            runner.reset(rng, info)
+            for t in range(3):
+                a = runner.act(obs, info)
+                np.testing.assert_allclose(actions[e][t], a, rtol=1e-5, atol=1e-7)
+                obs, _r, _te, _tr, info = env.step(a)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="--policy explore"):
+        CollectConfig(policy="mixed", explore_with=str(pol))
+    with pytest.raises(ValueError, match="not a trained policy"):
+        CollectConfig(policy="explore", explore_with=str(tmp_path))
+    with pytest.raises(ValueError, match="explore_steps"):
+        CollectConfig(policy="explore", explore_steps=(5, 2))

@@ -51,7 +51,7 @@ from vtdata.cell.shapes import PEG_SHAPES
 from vtdata.files import atomic_write, lock_output, pause_point, remove_tree, wait_until_unlocked, worker_init
 from vtdata.labels import AlignmentParams, ContactParams, flow_from_kinematics
 from vtdata.merge import DENSE_LABELS_FILE, DatasetError, merge_datasets, read_info
-from vtdata.policies import POLICY_NAMES, make_policy
+from vtdata.policies import POLICY_NAMES, ExploreConfig, ExplorePolicy, make_policy
 from vtdata.provenance import code_version
 from vtdata.seeding import episode_generator, episode_seeds
 
@@ -81,6 +81,10 @@ class CollectConfig:
     tactile_noise: float = 0.02  # N
     contact: ContactParams = field(default_factory=ContactParams)
     alignment: AlignmentParams = field(default_factory=AlignmentParams)
+    # explore: a trained policy (a `vt train-policy --out` folder) drives the first phase instead of random
+    # motion, so the data holds the states that policy visits, labelled by the heuristic's insertion after it
+    explore_with: str | None = None
+    explore_steps: tuple[int, int] = (0, 80)  # explore: steps before the heuristic takes over, drawn per episode
 
     def __post_init__(self):
         if self.policy not in COLLECT_POLICIES:
@@ -105,6 +109,20 @@ class CollectConfig:
                 and 0 <= self.settle_steps <= 100):
             raise ValueError(f"settle_steps must be a whole number in [0, 100], got {self.settle_steps!r}")
         object.__setattr__(self, "tactile_size", tuple(self.tactile_size))
+        steps = tuple(self.explore_steps)
+        if not (len(steps) == 2 and all(isinstance(n, int) and not isinstance(n, bool) for n in steps)
+                and 0 <= steps[0] <= steps[1]):
+            raise ValueError(f"explore_steps must be two whole numbers 0 <= LO <= HI (steps before the heuristic "
+                             f"takes over), got {self.explore_steps!r}")
+        object.__setattr__(self, "explore_steps", steps)
+        if self.explore_with is not None:
+            if self.policy != "explore":
+                raise ValueError(f"explore_with (--explore-with) drives the first phase of the explore policy; the "
+                                 f"collection's policy is {self.policy!r}: use --policy explore")
+            if not (Path(self.explore_with).expanduser() / "checkpoint.json").is_file():
+                raise ValueError(f"explore_with {self.explore_with!r} is not a trained policy (no checkpoint.json): "
+                                 f"give a folder from `vt train-policy --out`")
+            object.__setattr__(self, "explore_with", str(self.explore_with))
         if not isinstance(self.tactile, bool):
             raise ValueError(f"tactile must be true or false, got {self.tactile!r}")
         from vtdata.cell.env import CellConfig
@@ -148,6 +166,15 @@ class CollectConfig:
                 d.pop(key)
         if not self.settle_steps:  # the same for collections that stop at completion
             d.pop("settle_steps")
+        if self.explore_with is None:  # and for those without a trained explorer
+            d.pop("explore_with")
+        else:  # where it came from: the weights, not only the path
+            meta = json.loads((Path(self.explore_with).expanduser() / "checkpoint.json").read_text(encoding="utf-8"))
+            d["explore_with_weights"] = (meta.get("files") or {}).get("model.safetensors")
+        if self.explore_steps == (0, 80):
+            d.pop("explore_steps")
+        else:
+            d["explore_steps"] = list(self.explore_steps)
         return d
 
     @classmethod
@@ -156,6 +183,9 @@ class CollectConfig:
         d["pegs"] = tuple(d["pegs"])
         if "tactile_size" in d:
             d["tactile_size"] = tuple(d["tactile_size"])
+        d.pop("explore_with_weights", None)
+        if "explore_steps" in d:
+            d["explore_steps"] = tuple(d["explore_steps"])
         d["contact"] = ContactParams(**d["contact"])
         d["alignment"] = AlignmentParams(**d["alignment"])
         return cls(**d)
@@ -179,7 +209,15 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
     """Roll out episode `index`; returns its frames (feature -> (T, ...) array) and a summary."""
     peg, policy_name = config.episode_plan(index)
     env = _env_for(config, peg)
-    policy = make_policy(policy_name, env.config.max_displacement)
+    if policy_name == "explore" and (config.explore_with is not None or config.explore_steps != (0, 80)):
+        first = None
+        if config.explore_with is not None:
+            from vtrl.policy import make_policy_runner  # the trained explorer (loaded once per worker)
+
+            first = make_policy_runner(str(Path(config.explore_with).expanduser()), env)
+        policy = ExplorePolicy(env.config.max_displacement, ExploreConfig(random_steps=config.explore_steps), first)
+    else:
+        policy = make_policy(policy_name, env.config.max_displacement)
     env_seed, rng = episode_seeds(config.seed, index)
     obs, info = env.reset(seed=env_seed)
     policy.reset(rng, info)

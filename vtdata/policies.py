@@ -178,10 +178,13 @@ class ExplorePolicy:
     hole is (vtdata.loader.hole_targets) - the random policy alone rarely completes, the heuristic alone
     only sees its own straight approach."""
 
-    def __init__(self, max_displacement: float, config: ExploreConfig = ExploreConfig()):
+    def __init__(self, max_displacement: float, config: ExploreConfig = ExploreConfig(), first=None):
+        """`first`: what drives the first phase instead of the random policy (any object with ``reset(rng,
+        info)`` and ``act(obs, info)``, e.g. a trained policy's vtrl.policy.PolicyRunner): the episodes then
+        visit the states that policy goes to and still end in the hole (the heuristic takes over)."""
         self.max_displacement = max_displacement
         self.config = config
-        self.random = RandomPolicy(max_displacement)
+        self.random = RandomPolicy(max_displacement) if first is None else first
         self.heuristic = HeuristicPolicy(max_displacement)
         self.switch_at = 0
         self._t = 0
