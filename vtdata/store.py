@@ -37,6 +37,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+from .files import fsync_dir
+
 CODEBASE_VERSION = "v3.0"  # the LeRobot dataset format this project writes (lerobot 0.6.1)
 HASH_PREFIX = "sha256:"
 SKIPPED_DIRS = ("images",)  # LeRobot's temporary image staging folder: never part of a dataset version
@@ -310,15 +312,6 @@ def _listed_files(root: Path, info: dict, episode_files: list[str]) -> set[str]:
 
 
 # --- copying ---------------------------------------------------------------------------
-def _fsync_dir(path: Path) -> None:
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-
-
 def copy_dataset(src: Path, dst: Path, *, read_only: bool = False, exist_ok: bool = False) -> str:
     """Copy the files of a dataset (as counted by content_hash) from src to the new folder dst (with
     exist_ok: an empty folder that exists).
@@ -352,7 +345,7 @@ def copy_dataset(src: Path, dst: Path, *, read_only: bool = False, exist_ok: boo
         if read_only:
             os.chmod(target, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
     for directory in sorted(made_dirs, key=lambda p: len(p.parts), reverse=True):
-        _fsync_dir(directory)
+        fsync_dir(directory)
     return HASH_PREFIX + digest.hexdigest()
 
 
@@ -392,7 +385,7 @@ def materialize(src: Path, to_dir: str | os.PathLike, *, expected_hash: str | No
         if target.exists():
             target.rmdir()  # empty, checked above
         os.rename(tmp, target)
-        _fsync_dir(target.parent)
+        fsync_dir(target.parent)
     except BaseException:
         _remove_tree(tmp)
         raise
@@ -495,7 +488,7 @@ class LocalStore:
                 for _, path in _dataset_files(tmp):
                     if os.stat(path).st_mode & stat.S_IWUSR:
                         os.chmod(path, stat.S_IRUSR | stat.S_IRGRP | stat.S_IROTH)
-                _fsync_dir(tmp)
+                fsync_dir(tmp)
                 digest = content_hash(tmp)
             pause_point("store.copied")
             files = _dataset_files(tmp)
@@ -518,10 +511,10 @@ class LocalStore:
                     _remove_tree(final)
                 os.rename(tmp, final)
                 renamed = True
-                _fsync_dir(folder)
+                fsync_dir(folder)
                 pause_point("store.before-manifest")
                 _write_json_atomic(manifest_path, manifest)
-                _fsync_dir(folder)
+                fsync_dir(folder)
         except BaseException:
             _remove_tree(tmp)
             if renamed and not manifest_path.exists():

@@ -50,6 +50,16 @@ def _predict_flow(cin: int) -> nn.Conv2d:
     return nn.Conv2d(cin, 2, 3, 1, 1, bias=False)
 
 
+def masked_flow_output(mask: nn.Module, x: torch.Tensor, flow: torch.Tensor, out_size) -> tuple[torch.Tensor, torch.Tensor]:
+    """The flow decoders' last step (vt's and the reference's): the motion mask's logit from the last
+    feature map, flow x sigmoid(mask), both upsampled bilinearly to the loss's resolution."""
+    mask_logit = mask(x)
+    flow = flow * torch.sigmoid(mask_logit)
+    flow = F.interpolate(flow, size=out_size, mode="bilinear", align_corners=False)
+    mask_logit = F.interpolate(mask_logit, size=out_size, mode="bilinear", align_corners=False)
+    return flow, mask_logit
+
+
 def _crop_to(x: torch.Tensor, ref: torch.Tensor) -> torch.Tensor:
     """Crop a 2x-upsampled map to the skip's size (only differs by one pixel for odd sizes)."""
     h, w = ref.shape[-2:]
@@ -97,11 +107,7 @@ class OpticalFlowDecoder(nn.Module):
                                                  (conv5, conv4, conv3, conv2)):
             x = torch.cat([skip, _crop_to(deconv(x), skip), _crop_to(upflow(flow), skip)], dim=1)
             flow = predict(x)
-        mask_logit = self.mask(x)
-        flow = flow * torch.sigmoid(mask_logit)
-        flow = F.interpolate(flow, size=out_size, mode="bilinear", align_corners=False)
-        mask_logit = F.interpolate(mask_logit, size=out_size, mode="bilinear", align_corners=False)
-        return flow, mask_logit
+        return masked_flow_output(self.mask, x, flow, out_size)
 
 
 class ContactHead(nn.Module):

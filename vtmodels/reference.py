@@ -70,6 +70,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .heads import masked_flow_output
+
 LEAKY_SLOPE = 0.1
 Z_DIM = 128
 IMAGE_CHANNELS = (16, 32, 64, 64, 128, 128)
@@ -190,11 +192,7 @@ class ReferenceFlowDecoder(nn.Module):
                                           (self.deconv2, self.up3, self.predict2, conv2)):
             x = torch.cat([skip, _crop(deconv(x), skip), _crop(up(flow), skip)], dim=1)
             flow = predict(x)
-        mask_logit = self.mask(x)
-        flow = flow * torch.sigmoid(mask_logit)
-        flow = F.interpolate(flow, size=out_size, mode="bilinear", align_corners=False)
-        mask_logit = F.interpolate(mask_logit, size=out_size, mode="bilinear", align_corners=False)
-        return flow, mask_logit
+        return masked_flow_output(self.mask, x, flow, out_size)
 
 
 def _gaussian(code: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
