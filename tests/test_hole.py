@@ -185,6 +185,24 @@ def test_probe_frames_driven_by_a_trained_policy(tmp_path):
     assert data["z"].shape == (12, 2) and list(np.unique(data["episode"])) == [0, 1]
     np.testing.assert_allclose(data["to_hole_xy"], -data["target"][:, :2], atol=2e-3)
     assert data["contact"].dtype == bool
+    # the frames are the policy's: replaying its actions from the same seeds gives the same truth
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.seeding import episode_seeds
+    from vtrl.policy import make_policy_runner
+
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=6)
+    try:
+        env_seed, rng = episode_seeds(3, 1)
+        obs, info = env.reset(seed=env_seed)
+        runner = make_policy_runner(str(out), env)
+        runner.reset(rng, info)
+        replay = []
+        for _ in range(6):
+            replay.append(info["peg_pos_in_hole"])
+            obs, _r, _te, _tr, info = env.step(runner.act(obs, info))
+    finally:
+        env.close()
+    np.testing.assert_allclose(data["target"][data["episode"] == 1], np.asarray(replay), atol=1e-9)
 # ------------------------------------------------------------------------------------------ RL parts
 def test_completion_credit_hand_computed():
     """gamma 0.9, time limit 10: completing at step 8 leaves 2 steps, credit 10 (0.9 + 0.81) = 17.1."""
