@@ -201,3 +201,36 @@ stages:
   - {name: eval-hole-range0, kind: eval, inputs: {policy: pol-hole-range0}, config: *eval, runtime: *workers}
   - {name: eval-hole-range20, kind: eval, inputs: {policy: pol-hole-range20}, config: *eval, runtime: *workers}
   - {name: eval-hole-range50, kind: eval, inputs: {policy: pol-hole-range50}, config: *eval, runtime: *workers}
+
+  # --- on-policy data, round 1 (DAgger-style). On the states the shaped policy on z visits, repr-hole's hole head
+  # is 56.5 mm off (11.6 on the probe's random and heuristic states): z is read off states its data lack. That
+  # policy now drives explore's first 20-150 steps of 400 new placements (episodes 400-799 of seed 0), the
+  # heuristic then inserts, so the hindsight hole target labels the policy's states; the episodes join the first
+  # 400, relabelled alike, and repr-hole is trained again on the whole (one change: the data). The leading
+  # indicator is the hole head's error on that policy's states (probe-*-onpolicy), before any RL.
+  - name: collect-dagger1
+    kind: collect
+    inputs: {policy: pol-hole-shape100-s0}
+    config: {policy: explore, pegs: [square], episodes: 400, seed: 0, first_episode: 400, max_steps: 200,
+             settle_steps: 5, image_size: 64, explore_steps: [20, 150]}
+    runtime: {workers: 2}
+  - name: merge-dagger1
+    kind: merge
+    inputs: {dataset: push, add: collect-dagger1}
+    config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}
+  - {name: push-dagger1, kind: push, inputs: {dataset: merge-dagger1}}
+  - name: repr-hole-dagger1
+    kind: train-repr
+    inputs: {dataset: push-dagger1}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
+  - {name: probe-hole-onpolicy, kind: probe, inputs: {model: repr-hole, policy: pol-hole-shape100-s0},
+     config: &probe_on {episodes: 40, steps: 200, seed: 99}}
+  - {name: probe-hole-dagger1-onpolicy, kind: probe, inputs: {model: repr-hole-dagger1, policy: pol-hole-shape100-s0},
+     config: *probe_on}
+  - {name: probe-hole-dagger1, kind: probe, inputs: {model: repr-hole-dagger1}, config: *probe}
+  - {name: pol-hole-dagger1-shape100-s0, kind: train-policy, inputs: {model: repr-hole-dagger1},
+     config: {<<: *policy, shaping: 100.0}}
+  - {name: eval-hole-dagger1-shape100-s0, kind: eval, inputs: {policy: pol-hole-dagger1-shape100-s0}, config: *eval,
+     runtime: *workers}

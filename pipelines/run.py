@@ -261,6 +261,8 @@ def _resolve_inputs(cls, raw: Any, label: str, earlier: list[StageSpec]) -> dict
     for slot, kind in cls.inputs.items():
         where = f"{label}.inputs.{slot}"
         value = raw.get(slot)
+        if value is None and slot in getattr(cls, "optional_inputs", ()):
+            continue  # used only when the spec names it
         if value is None:
             producers = [s for s in earlier if s.cls.output == kind]
             if not producers:

@@ -282,6 +282,7 @@ class Stage:
     config_type: ClassVar[str | type | None] = None  # None: a free mapping (placeholders)
     runtime_type: ClassVar[str | type] = NoRuntime
     inputs: ClassVar[dict[str, str]] = {}
+    optional_inputs: ClassVar[tuple[str, ...]] = ()  # slots used only when the spec names them
     output: ClassVar[str] = "dataset"
     resumable: ClassVar[bool] = False  # True: a failed run's folder is kept and the rerun continues it
     unfingerprinted: ClassVar[tuple[str, ...]] = ()  # config fields that change how fast, not what
@@ -404,8 +405,25 @@ class Collect(Stage):
     help = "roll out scripted policies and write a labelled LeRobot dataset (config: vt collect's CollectConfig)"
     config_type = "vtdata.collect:CollectConfig"
     runtime_type = CollectRuntime
+    # inputs: {policy: STAGE}: a trained policy drives the explore policy's first phase (vt collect --explore-with),
+    # so the dataset holds the states that policy visits, labelled in hindsight by the heuristic's insertion
+    inputs = {"policy": "policy"}
+    optional_inputs = ("policy",)
     output = "dataset"
     resumable = True
+
+    @classmethod
+    def build(cls, raw, where, spec_name, stage_name, upstream=None):
+        if "policy" in (upstream or {}) and isinstance(raw, dict) and raw.get("explore_with") is not None:
+            raise SpecError(f"{where}.explore_with: the stage's policy input already names the explorer; drop one "
+                            f"of them")
+        config = super().build(raw, where, spec_name, stage_name, upstream)
+        if "policy" in (upstream or {}):
+            if config.policy != "explore":
+                raise SpecError(f"{where}.policy: the policy input drives the explore policy's first phase; set "
+                                f"{where}.policy to explore (it is {config.policy!r}) or drop the stage's policy "
+                                f"input")
+        return config
 
     @classmethod
     def describe_partial(cls, out_dir, config):
@@ -423,7 +441,10 @@ class Collect(Stage):
         from vtdata.store import content_hash
 
         out = ctx.out_dir / "dataset"
-        bar = _bar(ctx.config.episodes, f"{ctx.name}", ctx.progress)
+        config = ctx.config
+        if "policy" in ctx.inputs:
+            config = dataclasses.replace(config, explore_with=ctx.inputs["policy"].path)
+        bar = _bar(config.episodes, f"{ctx.name}", ctx.progress)
         counts = {"completed": 0, "inserted": 0, "touched": 0, "failed": 0}
 
         def tick(summary):
@@ -432,11 +453,12 @@ class Collect(Stage):
             bar.update()
 
         started = time.perf_counter()
-        result = collect(ctx.config, out, workers=ctx.runtime.workers, resume=True, progress=tick,
+        result = collect(config, out, workers=ctx.runtime.workers, resume=True, progress=tick,
                          publish_every=ctx.runtime.publish_every)
         bar.close()
-        figures = {**_dataset_figures(out), "seed": ctx.config.seed, "policy": ctx.config.policy,
-                   "pegs": list(ctx.config.pegs)}
+        figures = {**_dataset_figures(out), "seed": config.seed, "policy": config.policy, "pegs": list(config.pegs)}
+        if config.explore_with is not None:
+            figures["explore_with"] = ctx.inputs["policy"].id
         if "outcomes" in result:
             figures["outcomes"] = result["outcomes"]
         if result.get("simulated"):
@@ -472,6 +494,27 @@ class Label(Stage):
                        vt_meta={"relabeled_from": ctx.inputs["dataset"].id})
         figures = {**_dataset_figures(out), "contact_on_n": ctx.config.contact.on_force,
                    "contact_off_n": ctx.config.contact.off_force,
+                   "shifts": f"{ctx.config.alignment.min_shift}..{ctx.config.alignment.max_shift}"}
+        return StageResult(Artifact("dataset", id=content_hash(out), path=str(out)), figures=figures)
+
+
+@register
+class Merge(Label):
+    kind = "merge"
+    help = "append one dataset's episodes to another's and relabel both with the same parameters (vt merge); " \
+           "inputs: dataset (first) and add"
+    inputs = {"dataset": "dataset", "add": "dataset"}
+
+    def run(self, ctx):
+        from vtdata.merge import merge_datasets
+        from vtdata.store import content_hash
+
+        first, add = ctx.inputs["dataset"], ctx.inputs["add"]
+        out = ctx.out_dir / "dataset"
+        merge_datasets([Path(first.path), Path(add.path)], out, contact=ctx.config.contact,
+                       alignment=ctx.config.alignment, vt_meta={"merged_from": [first.id, add.id]})
+        figures = {**_dataset_figures(out), "from": {"dataset": _dataset_figures(Path(first.path)),
+                                                    "add": _dataset_figures(Path(add.path))},
                    "shifts": f"{ctx.config.alignment.min_shift}..{ctx.config.alignment.max_shift}"}
         return StageResult(Artifact("dataset", id=content_hash(out), path=str(out)), figures=figures)
 
@@ -755,15 +798,19 @@ class Probe(Stage):
     help = "probe a frozen representation for the tip's position relative to the hole on fresh placements " \
            "(vt probe; linear and MLP, R2 and mm): the leading indicator before RL"
     config_type = ProbeConfig
-    inputs = {"model": "model"}
+    # inputs: {policy: STAGE}: that trained policy drives every probe episode (vt probe --policy), so the
+    # representation is scored on the states the policy visits rather than random and heuristic ones
+    inputs = {"model": "model", "policy": "policy"}
+    optional_inputs = ("policy",)
     output = "probe"
 
     def run(self, ctx):
         from vtrl.probe import probe_encoder
 
         c = ctx.config
+        policy = ctx.inputs["policy"].path if "policy" in ctx.inputs else None
         result = probe_encoder(ctx.inputs["model"].path, episodes=c.episodes, steps=c.steps, seed=c.seed, peg=c.peg,
-                               fit_share=c.fit_share, progress=ctx.progress)
+                               fit_share=c.fit_share, progress=ctx.progress, policy=policy)
         out = ctx.out_dir / "probe.json"
         out.write_text(json.dumps(result, indent=2) + "\n")
         figures = {"frames": result["frames"], "episodes": result["episodes"]}
@@ -772,6 +819,10 @@ class Probe(Stage):
                 figures[f"{name}_r2"] = [result[name]["r2"][a] for a in ("x", "y", "z")]
                 figures[f"{name}_xy_error_mm"] = result[name]["xy_error_mm"]
         figures["xy_baseline_mm"] = result["linear"]["xy_baseline_mm"]
+        head = result.get("hole_head")
+        if head:
+            figures["hole_head_xy_error_mm"] = [head["xy_error_mm"], head["near_xy_error_mm"],
+                                                head["contact_xy_error_mm"]]
         return StageResult(Artifact("probe", id=file_id(out), path=str(out)), figures=figures)
 
 

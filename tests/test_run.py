@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 from pathlib import Path
 
 import pytest
@@ -389,6 +390,72 @@ def test_compare_tabulates_the_run_policies_from_their_records(story, tmp_path, 
     assert "train-policy" in capsys.readouterr().out
     with pytest.raises(CompareError, match="not a `vt run` work directory"):
         compare(tmp_path, tmp_path / "x")
+
+
+ON_POLICY = [  # the DAgger-style round: the story's policy explores, its episodes join the data, probed on its states
+    {"name": "collect-on", "kind": "collect", "inputs": {"policy": "train-policy"},
+     "config": {"policy": "explore", "pegs": ["square"], "episodes": 2, "seed": 5, "max_steps": 12,
+                "image_size": 32, "explore_steps": [4, 4]}},
+    {"name": "merge-on", "kind": "merge", "inputs": {"dataset": "push", "add": "collect-on"},
+     "config": {"contact": {"on_force": 2.5}}},
+    {"name": "probe-on", "kind": "probe", "inputs": {"model": "train-repr", "policy": "train-policy"},
+     "config": {"episodes": 4, "steps": 6}},
+]
+
+
+def test_optional_inputs_are_used_only_when_the_spec_names_them():
+    spec = json.loads(json.dumps(TINY))
+    spec["stages"] += [{"name": "probe", "config": {"episodes": 4}}, {"name": "collect-2", "kind": "collect"}]
+    built = {s.name: s for s in spec_from_dict(spec, path="t.yaml").stages}
+    assert set(built["probe"].inputs) == {"model"} and built["probe"].inputs["model"].stage == "train-repr"
+    assert built["collect-2"].inputs == {}  # a train-policy stage before it is not picked up
+    spec["stages"] = TINY["stages"] + ON_POLICY
+    built = {s.name: s for s in spec_from_dict(spec, path="t.yaml").stages}
+    assert built["collect-on"].inputs["policy"].stage == "train-policy"
+    assert {k: v.stage for k, v in built["merge-on"].inputs.items()} == {"dataset": "push", "add": "collect-on"}
+
+
+@pytest.mark.parametrize("edit, expected", [
+    (lambda c: c.update(policy="mixed"), "collect-on.config.policy: the policy input drives the explore policy's"),
+    (lambda c: c.update(explore_with="/somewhere"), "collect-on.config.explore_with: the stage's policy input "
+                                                    "already names the explorer"),
+])
+def test_a_collect_stage_with_a_policy_input_must_explore(edit, expected):
+    spec = json.loads(json.dumps(TINY))
+    spec["stages"] += json.loads(json.dumps(ON_POLICY[:1]))
+    edit(spec["stages"][-1]["config"])
+    with pytest.raises(SpecError, match=re.escape(expected)):
+        spec_from_dict(spec, path="t.yaml")
+
+
+def test_an_on_policy_round_collects_with_the_policy_merges_and_probes_on_its_states(story):
+    """collect with a policy input records that policy's weights; merge appends its episodes to the pushed
+    dataset's; the probe with a policy input drives its episodes with it."""
+    from vtdata.store import read_info
+    from vtrl.policy import read_policy_metadata
+
+    spec = json.loads(json.dumps(TINY))
+    spec["stages"] += ON_POLICY
+    mp = pytest.MonkeyPatch()
+    mp.setenv("VT_HOME", str(story.workdir.parent.parent / "home"))
+    mp.chdir(story.workdir.parent.parent)
+    try:
+        result = run_pipeline(spec_from_dict(spec, path="tiny.yaml"), progress=False, echo=lambda *_: None)
+    finally:
+        mp.undo()
+    assert {s["stage"] for s in result["stages"] if s["status"] == "ran"} == {"collect-on", "merge-on", "probe-on"}
+    out = {name: runner.latest_manifest(story.workdir, name)["output"] for name in
+           ("push", "collect-on", "merge-on", "probe-on", "train-policy")}
+    weights = read_policy_metadata(out["train-policy"]["path"])["files"]["model.safetensors"]
+    collected = read_info(out["collect-on"]["path"])
+    assert collected["vt"]["config"]["explore_with_weights"] == weights
+    assert collected["total_episodes"] == 2
+    pushed, merged = read_info(out["push"]["path"]), read_info(out["merge-on"]["path"])
+    assert merged["total_episodes"] == pushed["total_episodes"] + 2 == 5
+    assert merged["total_frames"] == pushed["total_frames"] + collected["total_frames"]
+    assert merged["vt"]["merged_from"] == [out["push"]["id"], out["collect-on"]["id"]]
+    probe = json.loads(Path(out["probe-on"]["path"]).read_text())
+    assert probe["policy"] == out["train-policy"]["path"] and probe["episodes"] == 4
 
 
 def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbations(story, tmp_path):
