@@ -36,7 +36,7 @@ description: >-
   in the hole's position; completion against the box's placement range.
 stages:
   - name: collect
-    config:
+    config: &collect
       policy: explore
       pegs: [square]
       episodes: 400
@@ -214,9 +214,12 @@ stages:
     config: {policy: explore, pegs: [square], episodes: 400, seed: 0, first_episode: 400, max_steps: 200,
              settle_steps: 5, image_size: 64, explore_steps: [20, 150]}
     runtime: {workers: 2}
+  # the first 400 again, in the current layout (the stage above wrote depth as a video and recorded an episode's
+  # outcome before each step: datasets of two layouts do not merge); the same config, seeds and episodes
+  - {name: collect-v2, kind: collect, config: *collect, runtime: {workers: 2}}
   - name: merge-dagger1
     kind: merge
-    inputs: {dataset: push, add: collect-dagger1}
+    inputs: {dataset: collect-v2, add: collect-dagger1}
     config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}
   - {name: push-dagger1, kind: push, inputs: {dataset: merge-dagger1}}
   - name: repr-hole-dagger1

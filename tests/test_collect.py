@@ -269,3 +269,64 @@ def test_outcome_counts_in_the_data_equal_what_collection_reported(tmp_path):
     assert {o: last.count(o) for o in summary["outcomes"]} == summary["outcomes"]
     inspected = inspect_dataset(tmp_path / "ds", tmp_path / "inspect")
     assert {o: inspected["outcomes"][o] for o in summary["outcomes"]} == summary["outcomes"]
+
+
+def test_the_episode_writer_writes_lerobots_shard(tmp_path):
+    """write_shard (the whole episode at once) against write_shard_lerobot (lerobot's add_frame / save_episode):
+    every file byte for byte the same, except the camera's mean and std in the episode's statistics, which
+    lerobot accumulates in float32; ours equal the exact values of the frames lerobot samples."""
+    import filecmp
+
+    from lerobot.datasets.compute_stats import sample_indices
+
+    from vtdata.collect import write_shard, write_shard_lerobot
+
+    config = CollectConfig(policy="heuristic", pegs=("square",), episodes=1, seed=2, max_steps=40, image_size=32)
+    frames, summary = simulate_episode(config, 0)
+    ours, ref = tmp_path / "ours", tmp_path / "ref"
+    write_shard(frames, summary, config, ours)
+    write_shard_lerobot(frames, summary, config, ref)
+    files = sorted(str(p.relative_to(ref)) for p in ref.rglob("*") if p.is_file())
+    assert files == sorted(str(p.relative_to(ours)) for p in ours.rglob("*") if p.is_file())
+    assert any(f.endswith(".mp4") for f in files) and "data/chunk-000/file-000.parquet" in files
+    episodes = "meta/episodes/chunk-000/file-000.parquet"
+    differ = [f for f in files if not filecmp.cmp(ours / f, ref / f, shallow=False)]
+    assert set(differ) <= {episodes, "meta/stats.json"}
+    a, b = pq.read_table(ours / episodes), pq.read_table(ref / episodes)
+    assert a.schema.equals(b.schema)
+    camera = f"stats/{schema.RGB}/"
+    assert [c for c in a.column_names if not a[c].equals(b[c])] == [c for c in (camera + "mean", camera + "std")
+                                                                    if not a[c].equals(b[c])]
+    sampled = frames[schema.RGB][sample_indices(summary["frames"])].astype(np.float64) / 255.0
+    for stat, truth in (("mean", sampled.mean(axis=(0, 1, 2))), ("std", sampled.std(axis=(0, 1, 2)))):
+        got = np.asarray(a[camera + stat].to_pylist()[0], dtype=np.float64).ravel()
+        lerobots = np.asarray(b[camera + stat].to_pylist()[0], dtype=np.float64).ravel()
+        np.testing.assert_allclose(got, truth, rtol=1e-6)
+        np.testing.assert_allclose(lerobots, truth, rtol=2e-2)  # lerobot's float32 sums
+
+
+def test_the_episode_writer_refuses_an_array_of_the_wrong_shape(tmp_path):
+    from vtdata.collect import write_shard
+
+    config = CollectConfig(policy="random", pegs=("square",), episodes=1, seed=0, max_steps=5, image_size=32)
+    frames, summary = simulate_episode(config, 0)
+    frames[schema.STATE] = frames[schema.STATE][:, :5]
+    with pytest.raises(ValueError, match=r"observation.state has shape \(5, 5\), the schema says \(5, 13\)"):
+        write_shard(frames, summary, config, tmp_path / "shard")
+    assert not (tmp_path / "shard").exists()
+
+
+def test_a_merge_of_two_schemas_names_the_features_that_differ(collected, tmp_path):
+    import shutil
+
+    root, _ = collected
+    other = tmp_path / "older"
+    shutil.copytree(root, other)
+    info_path = other / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info["features"][schema.TRUTH_OUTCOME]["description"] = "outcome so far (before the step)"
+    info_path.write_text(json.dumps(info))
+    with pytest.raises(DatasetError, match=r"differs from .* in features truth.outcome \(its description \(what it "
+                                           r"means\)\); only datasets of one schema merge"):
+        merge_datasets([root, other], tmp_path / "merged")
+    assert not (tmp_path / "merged").exists()

@@ -210,9 +210,14 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
     infos = [read_info(src) for src in sources]
     features = _output_features(infos[0]["features"])
     for src, info in zip(sources, infos):
-        if _output_features(info["features"]) != features or info["fps"] != infos[0]["fps"]:
-            raise DatasetError(f"{src} has other features or fps than {sources[0]}; only datasets of one schema "
-                               f"merge")
+        theirs = _output_features(info["features"])
+        if theirs != features or info["fps"] != infos[0]["fps"]:
+            differ = sorted(k for k in set(theirs) | set(features) if theirs.get(k) != features.get(k))
+            what = (f"fps {info['fps']} against {infos[0]['fps']}" if info["fps"] != infos[0]["fps"] else
+                    "features " + ", ".join(f"{k} ({_feature_difference(features.get(k), theirs.get(k))})"
+                                            for k in differ))
+            raise DatasetError(f"{src} differs from {sources[0]} in {what}; only datasets of one schema merge "
+                               f"(a dataset collected by an older vt: collect it again with this one)")
         missing = [k for k in RELABELED if k not in info["features"]]
         if missing:
             raise DatasetError(f"{src} lacks the vt label columns {missing}: it is not a vt dataset")
@@ -372,6 +377,14 @@ def merge_datasets(sources: list[Path], out: Path, *, contact: ContactParams = C
     finally:
         in_use.release()
     return {"episodes": len(plan), "frames": offset}
+
+
+def _feature_difference(a: dict | None, b: dict | None) -> str:
+    if a is None or b is None:
+        return "only in the first" if b is None else "only in this one"
+    keys = [k for k in sorted(set(a) | set(b)) if a.get(k) != b.get(k)]
+    return ", ".join(f"{k}: {a.get(k)!r} / {b.get(k)!r}" if k != "description" else "its description (what it "
+                     "means)" for k in keys)
 
 
 def _output_features(source: dict) -> dict:
