@@ -354,16 +354,22 @@ def cmd_bench_env(args) -> dict:
 def cmd_bench_collect(args) -> dict:
     from vtdata.bench_collect import bench_collect
 
-    workers = tuple(sorted({1, args.workers}))
     result = bench_collect(episodes=args.episodes, max_steps=args.max_steps, image_size=args.image_size,
-                           workers=workers)
+                           workers=args.workers)
+    names = {"lerobot": "lerobot's recording API (the reference)", "direct": "vt's episode writer"}
     for run in result["runs"]:
-        print(f"{run['workers']} worker{'s' if run['workers'] > 1 else ' '}: {run['frames_per_s']:7.1f} labelled "
-              f"frames/s end to end ({run['frames']} frames in {run['seconds']:.1f} s, finalized dataset; per "
-              f"frame in a worker: simulate {run['simulate_ms_per_frame']:.1f} ms, write "
-              f"{run['write_ms_per_frame']:.1f} ms)")
-    print("speed-up over 1 worker: " + ", ".join(f"{k} workers {v:.2f}x" for k, v in result["speedup"].items()
-                                                 if k != "1"))
+        print(f"{names[run['writer']]:<41} {run['workers']} worker{'s' if run['workers'] > 1 else ' '}: "
+              f"{run['frames_per_s']:7.1f} labelled frames/s end to end ({run['frames']} frames in "
+              f"{run['seconds']:.1f} s, finalized dataset; per frame in a worker: simulate "
+              f"{run['simulate_ms_per_frame']:.1f} ms, write {run['write_ms_per_frame']:.1f} ms)")
+    k = result["target_workers"]
+    if "direct_over_lerobot" in result:
+        print(f"vt's writer / lerobot's, {k} workers, same run: {result['direct_over_lerobot']:.2f}x")
+    if "speedup" in result:
+        print(f"vt's writer, {k} workers / 1: {result['speedup']:.2f}x")
+    if "target_met" in result:
+        print(f"target {result['target_frames_per_s']:.0f} labelled frames/s with {k} workers: "
+              f"{'met' if result['target_met'] else 'not met'}")
     result["command"] = "bench collect"
     return result
 
@@ -546,10 +552,12 @@ def build_parser() -> argparse.ArgumentParser:
     be.add_argument("--seed", type=non_negative_int, default=0)
     be.set_defaults(func=cmd_bench_env)
     bc = bench_sub.add_parser("collect", parents=[common], help="labelled frames/s into a finalized dataset",
-                              description="Collect the same dataset with 1 and with --workers workers and report "
-                                          "labelled frames/s end to end (start-up, simulation, labels, encoding, "
-                                          "merge) for each, and the speed-up.")
-    bc.add_argument("--workers", type=positive_int, default=2, help="worker count to compare with 1 (default: 2)")
+                              description="Collect the same dataset three times in one run - with lerobot's "
+                                          "frame-by-frame recording API as the shard writer (the reference) and "
+                                          "with vt's episode writer on --workers workers, and with vt's on 1 - and "
+                                          "report labelled frames/s end to end (start-up, simulation, labels, "
+                                          "encoding, merge) for each, vt's over lerobot's and the speed-up.")
+    bc.add_argument("--workers", type=positive_int, default=2, help="worker count of the comparison (default: 2)")
     bc.add_argument("--episodes", type=positive_int, default=20, help="episodes per run (default: 20)")
     bc.add_argument("--max-steps", type=positive_int, default=250, help="frames per episode (default: 250)")
     bc.add_argument("--image-size", type=positive_int, default=128)

@@ -35,6 +35,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import tempfile
 import time
 import uuid
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -275,12 +276,146 @@ def simulate_episode(config: CollectConfig, index: int) -> tuple[dict[str, np.nd
     return frames, summary
 
 
-def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
-    """Write one episode as a finalized LeRobot dataset at `root` (which must not exist)."""
-    pause_point("collect.writing-shard")
+RGB_ENCODER = dict(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast")
+
+
+def _create_shard(root: Path, features: dict, image_writer_threads: int):
     from lerobot.configs.video import RGBEncoderConfig
-    from lerobot.datasets import dataset_writer
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    return LeRobotDataset.create(
+        repo_id="vt/shard", fps=schema.FPS, features=features, root=root,
+        robot_type="kuka_iiwa7", use_videos=True,
+        # Per-episode encoding (not streaming): lerobot's streaming encoder updates quantile
+        # histograms on every frame, where the per-episode path samples frames for stats; it
+        # costs 4.4 instead of 6.2 ms of CPU a frame. The one video is RGB (depth is an array).
+        rgb_encoder=RGBEncoderConfig(**RGB_ENCODER), streaming_encoding=False,
+        image_writer_threads=image_writer_threads,
+    )
+
+
+def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
+    """Write one episode as a finalized LeRobot dataset at `root` (which must not exist).
+
+    The episode is in memory already, so it goes to lerobot's episode writer whole rather than frame by frame:
+    lerobot's recording API (write_shard_lerobot) writes every camera frame as a PNG, reads them all back to
+    encode the video and a hundred of them again for the statistics, and checks each frame's every feature,
+    which cost as much as the physics (7.6 ms a frame against 8.1). Here the video is encoded from the frames
+    themselves with lerobot's encoder settings, the statistics are lerobot's own functions on the same sampled
+    frames, and lerobot's writer stores the parquet, the video and the metadata: the same shard (test_collect
+    compares the two) for about half the time. Uses lerobot 0.6.1's DatasetWriter internals (lerobot is pinned).
+    """
+    pause_point("collect.writing-shard")
+    from lerobot.datasets import dataset_writer
+    from lerobot.datasets.compute_stats import auto_downsample_height_width, compute_episode_stats, sample_indices
+
+    features = schema.shard_features(config.image_size, config.tactile_taxels)
+    if not any(f["dtype"] == "image" for f in features.values()):
+        dataset_writer.embed_images = _no_images_to_embed
+    n = int(summary["frames"])
+    for key, ft in features.items():
+        if key in frames and (frames[key].shape[0] != n or tuple(frames[key].shape[1:]) != tuple(ft["shape"])):
+            raise ValueError(f"episode {summary['index']}: {key} has shape {frames[key].shape}, the schema says "
+                             f"({n}, {', '.join(map(str, ft['shape']))})")
+    dataset = _create_shard(root, features, image_writer_threads=0)
+    writer, meta = dataset.writer, dataset.meta
+    task = schema.task_sentence(summary["peg"])
+    episode = 0
+    meta.save_episode_tasks([task])
+    buffer: dict[str, np.ndarray] = {}
+    stats: dict[str, dict] = {}
+    videos = [k for k, ft in meta.features.items() if ft["dtype"] == "video"]
+    for key, ft in meta.features.items():  # lerobot's order, so the episode's stats columns come out the same
+        if key == "frame_index":
+            buffer[key] = np.arange(n)
+        elif key == "timestamp":
+            buffer[key] = np.arange(n) / meta.fps
+        elif key == "index":
+            buffer[key] = np.arange(n)
+        elif key == "episode_index":
+            buffer[key] = np.full(n, episode)
+        elif key == "task_index":
+            buffer[key] = np.full(n, meta.get_task_index(task))
+        elif key in videos:
+            images = frames[key][sample_indices(n)].transpose(0, 3, 1, 2)  # what sample_images reads back
+            images = np.stack([auto_downsample_height_width(im) for im in images])
+            video = uint8_image_stats(images)
+            stats[key] = {k: v if k == "count" else np.squeeze(v / 255.0, axis=0) for k, v in video.items()}
+            continue
+        else:
+            values = frames[key]
+            buffer[key] = values.reshape(n) if tuple(ft["shape"]) == (1,) else values
+        stats.update(compute_episode_stats({key: buffer[key]}, {key: ft}))
+    try:
+        metadata = writer._save_episode_data(buffer)
+        for key in videos:
+            path = Path(tempfile.mkdtemp(dir=root)) / f"{key}_{episode:03d}.mp4"
+            encode_video(frames[key], path, meta.fps, threads=writer._encoder_threads)
+            metadata.update(writer._save_episode_video(key, episode, temp_path=path))
+        meta.save_episode(episode, n, [task], stats, metadata)
+        dataset.finalize()
+    except BaseException:
+        with contextlib.suppress(Exception):
+            writer.close_writer()
+        raise
+    # The dense labels go beside the shard; the merge adds them as columns.
+    np.savez(root / DENSE_LABELS_FILE, **{key: frames[key] for key in schema.DENSE_COLUMNS})
+    (root / "meta" / "vt_episode.json").write_text(json.dumps(summary))
+
+
+def uint8_image_stats(images: np.ndarray) -> dict[str, np.ndarray]:
+    """lerobot's get_feature_stats(images, axis=(0, 2, 3), keepdims=True) for (N, C, H, W) uint8 images, from
+    each channel's 256 value counts: min, max, the 5000-bin histograms and so the quantiles and count are
+    lerobot's exactly; mean and std are exact sums rounded to float32 once, where lerobot accumulates N*H*W
+    values in float32 (they agree to about 1e-6). lerobot reduces a (N*H*W, C) float32 copy along its long
+    axis, 0.3 s for a hundred 128 px frames; this takes a few ms."""
+    from lerobot.datasets.compute_stats import RunningQuantileStats, _reshape_stats_by_axis
+
+    n, c = images.shape[:2]
+    counts = np.stack([np.bincount(images[:, i].ravel(), minlength=256) for i in range(c)]).astype(np.float64)
+    values = np.arange(256, dtype=np.float64)
+    total = float(counts[0].sum())
+    running = RunningQuantileStats()
+    running._count = int(total)
+    running._mean = ((counts @ values) / total).astype(np.float32)
+    running._mean_of_squares = ((counts @ values ** 2) / total).astype(np.float32)
+    running._min = np.array([values[row > 0].min() for row in counts], np.float32)
+    running._max = np.array([values[row > 0].max() for row in counts], np.float32)
+    bins = running._num_quantile_bins
+    # the edges exactly as RunningQuantileStats.update draws them from the first batch's float32 min and max
+    running._bin_edges = [np.linspace(running._min[i] - 1e-10, running._max[i] + 1e-10, bins + 1) for i in range(c)]
+    running._histograms = [np.histogram(values.astype(np.float32), bins=running._bin_edges[i], weights=counts[i])[0]
+                           for i in range(c)]
+    stats = running.get_statistics()
+    stats["count"] = np.array([n])
+    return _reshape_stats_by_axis(stats, (0, 2, 3), True, images.shape)
+
+
+def encode_video(frames: np.ndarray, path: Path, fps: int, threads: int | None = None) -> None:
+    """(T, H, W, 3) uint8 frames to an mp4 with RGB_ENCODER's settings: lerobot's encode_video_frames loop, fed
+    the arrays instead of PNG files read back from disk."""
+    import av
+    from lerobot.configs.video import RGBEncoderConfig
+
+    encoder = RGBEncoderConfig(**RGB_ENCODER)
+    with av.open(str(path), "w") as output:
+        stream = output.add_stream(encoder.vcodec, fps, options=encoder.get_codec_options(threads, as_strings=True))
+        stream.pix_fmt = encoder.pix_fmt
+        stream.height, stream.width = frames.shape[1:3]
+        for frame in frames:
+            packet = stream.encode(av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format="rgb24"))
+            if packet:
+                output.mux(packet)
+        packet = stream.encode()
+        if packet:
+            output.mux(packet)
+
+
+def write_shard_lerobot(frames: dict[str, np.ndarray], summary: dict, config: CollectConfig, root: Path) -> None:
+    """The shard written frame by frame through lerobot's public recording API (add_frame, save_episode): what
+    collection did before write_shard; kept as the reference that `vt bench collect` times write_shard against
+    and the tests compare its shards with."""
+    from lerobot.datasets import dataset_writer
 
     # lerobot 0.6.1 runs an HF datasets map over every row to embed image bytes even
     # when a dataset has no image features (ours has videos only): about 7 ms a frame
@@ -288,15 +423,7 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
     features = schema.shard_features(config.image_size, config.tactile_taxels)
     if not any(f["dtype"] == "image" for f in features.values()):
         dataset_writer.embed_images = _no_images_to_embed
-    dataset = LeRobotDataset.create(
-        repo_id="vt/shard", fps=schema.FPS, features=features, root=root,
-        robot_type="kuka_iiwa7", use_videos=True,
-        # Per-episode encoding (not streaming): lerobot's streaming encoder updates quantile
-        # histograms on every frame, where the per-episode path samples frames for stats; it
-        # costs 4.4 instead of 6.2 ms of CPU a frame. The one video is RGB (depth is an array).
-        rgb_encoder=RGBEncoderConfig(vcodec="h264", pix_fmt="yuv420p", g=2, crf=18, preset="veryfast"),
-        streaming_encoding=False, image_writer_threads=2,
-    )
+    dataset = _create_shard(root, features, image_writer_threads=2)
     task = schema.task_sentence(summary["peg"])
     n = summary["frames"]
     written = [k for k in frames if k not in schema.DENSE_COLUMNS]
@@ -359,7 +486,7 @@ def _shard_dir(work: Path, index: int) -> Path:
     return work / "episodes" / f"{SHARD_PREFIX}{index:06d}"
 
 
-def collect_episode(config: CollectConfig, work: str, index: int) -> dict:
+def collect_episode(config: CollectConfig, work: str, index: int, writer: str = "direct") -> dict:
     """Worker task: simulate episode `index` and publish its shard atomically. Returns its summary."""
     _quiet_encoders()
     if os.environ.get("OMP_NUM_THREADS") == "1":
@@ -372,7 +499,7 @@ def collect_episode(config: CollectConfig, work: str, index: int) -> dict:
     frames, summary = simulate_episode(config, index)
     simulated = time.perf_counter()
     try:
-        write_shard(frames, summary, config, tmp)
+        (write_shard if writer == "direct" else write_shard_lerobot)(frames, summary, config, tmp)
         os.rename(tmp, final)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -481,14 +608,22 @@ def _camera_meta(config: CollectConfig) -> dict:
                           "(c + 0.5, r + 0.5); depth along the optical axis (m), at most 3 m"}
 
 
+SHARD_WRITERS = ("direct", "lerobot")  # write_shard, write_shard_lerobot (the reference `vt bench collect` times)
+
+
 def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool = False,
-            publish_every: float = 10.0, progress: Callable[[dict], None] | None = None) -> dict:
+            publish_every: float = 10.0, progress: Callable[[dict], None] | None = None,
+            writer: str = "direct") -> dict:
     """Collect `config.episodes` episodes into the dataset `out`; returns a summary.
+
+    `writer`: how a worker writes its episode's shard (SHARD_WRITERS; "lerobot" only for the benchmark).
 
     Raises ValueError for a bad request (an existing output without resume, a
     resume with another config). A worker crash or Ctrl-C publishes what finished
     and re-raises; `resume=True` continues.
     """
+    if writer not in SHARD_WRITERS:
+        raise ValueError(f"unknown shard writer {writer!r}; choose one of: {', '.join(SHARD_WRITERS)}")
     out = Path(out)
     work = work_dir(out)
     config_file = work / "config.json"
@@ -564,7 +699,7 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
     try:
         if workers <= 1:
             for i in todo:
-                finished(collect_episode(config, str(work), i))
+                finished(collect_episode(config, str(work), i, writer))
         else:
             ctx = multiprocessing.get_context("spawn")
             # Workers end with this process (kill -9 included) and hold the workers' lock while they live.
@@ -572,7 +707,7 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
                                        initargs=(os.getpid(), str(work / WORKERS_LOCK_FILE),
                                                  _one_thread_per_worker()))
             try:
-                pending = {pool.submit(collect_episode, config, str(work), i) for i in todo}
+                pending = {pool.submit(collect_episode, config, str(work), i, writer) for i in todo}
                 while pending:
                     complete, pending = wait(pending, return_when=FIRST_COMPLETED)
                     for fut in complete:
