@@ -35,7 +35,11 @@ examples:
 BENCH_DESCRIPTION = """\
 Steps/s of the whole TRPO loop (rollout with the frozen encoder and the policy, plus the update) next to
 the bare env's steps/s (same cell and image size, random actions, same VecEnv kind and --envs), measured
-alternately in one run after a warm-up; medians of --repeats runs and their ratio (target >= 0.75)."""
+alternately in one run after a warm-up; medians of --repeats runs and their ratio (target >= 0.75). Then
+the bare env in the other layouts this machine runs it in (one env in this process, one subprocess env per
+core, two envs per core grouped in a process per core), each timed in the same run, and the TRPO loop
+against the fastest of them (target >= 0.7); with an encoder, its FLOPs per observation and the time they
+take at this core's dense matmul rate, beside the measured ms per observation."""
 
 
 
@@ -97,7 +101,7 @@ def cmd_bench_policy(args) -> dict[str, Any]:
 
     result = bench_policy(args.encoder, peg=args.peg, image_size=args.image_size, envs=args.envs, steps=args.steps,
                           repeats=args.repeats, seed=args.seed, max_steps=args.max_steps, threads=args.threads,
-                          vec_env=args.vec_env)
+                          vec_env=args.vec_env, fastest_bare=args.fastest_bare)
     what = "privileged state" if result["encoder"] is None else f"frozen encoder {result['encoder']}"
     batched = result.get("features_ms_per_obs_batched")
     print(f"bare env    {result['env_steps_per_s']:8.1f} steps/s  ({args.peg}, {result['image_size']} px, "
@@ -107,6 +111,18 @@ def cmd_bench_policy(args) -> dict[str, Any]:
           f"{result['steps_per_run']} steps; features {result['features_ms_per_obs']:.2f} ms/obs one at a time"
           + (f", {batched:.2f} in batches of {result['features_batch']}" if batched is not None else "") + ")")
     print(f"TRPO loop / bare env: {result['ratio']:.3f} (target >= {result['target_ratio']})")
+    layouts = result.get("bare_steps_per_s_by_layout") or {}
+    if len(layouts) > 1:
+        print("bare env by layout (envs, VecEnv): " + ", ".join(f"{k} {v:.1f}" for k, v in layouts.items())
+              + " steps/s")
+        print(f"TRPO loop / the fastest bare env ({result['fastest_bare_layout']}, "
+              f"{result['fastest_bare_steps_per_s']:.1f} steps/s): {result['ratio_to_fastest_bare']:.3f} "
+              f"(target >= {result['target_ratio_to_fastest_bare']})")
+    if result.get("encoder_mflop_per_obs"):
+        print(f"encoder: {result['encoder_mflop_per_obs']:.1f} MFLOP per observation, "
+              f"{result['encoder_ms_per_obs_at_matmul_rate']:.2f} ms at this core's dense rate "
+              f"({result['matmul_gflop_per_s']:.1f} GFLOP/s at {result['threads']} thread"
+              f"{'s' if result['threads'] > 1 else ''})")
     result["command"] = "bench policy"
     return result
 
@@ -271,7 +287,11 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     b.add_argument("--image-size", type=positive_int, default=None, help="default: the encoder's (none: 128)")
     b.add_argument("--envs", type=positive_int, default=1, help="environments on each side (default: 1)")
     b.add_argument("--vec-env", choices=VEC_ENVS, default="subproc",
-                   help="with --envs > 1: subproc or dummy, on both sides (default: subproc)")
+                   help="with --envs > 1: subproc (a process per env), dummy (all in this one) or grouped (a "
+                        "process per core, each encoding its envs as one batch), on both sides (default: subproc)")
+    b.add_argument("--no-fastest-bare", dest="fastest_bare", action="store_false",
+                   help="skip timing the other bare-env layouts (one in-process env, one subprocess env per core, "
+                        "two envs per core grouped) for the fastest bare env")
     b.add_argument("--steps", type=positive_int, default=1024, help="env steps per timed run (default: 1024)")
     b.add_argument("--repeats", type=positive_int, default=3, help="timed runs of each side (default: 3)")
     b.add_argument("--max-steps", type=positive_int, default=500)

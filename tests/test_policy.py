@@ -169,6 +169,55 @@ def test_encoded_dummy_vec_env_gives_each_env_its_own_z(encoder_dir, envs):
     venv.close()
 
 
+def _small_cell(rank: int):
+    return PegInsertionEnv(image_size=32, max_steps=3)
+
+
+def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
+    """vec_env "grouped": 3 cells in 2 worker processes (a group of 2 encoded as one batch, and 1). Every z,
+    terminal observation, reward and done equals what the same cells give in one process (EncodedDummyVecEnv,
+    the same seeds and actions) to float rounding; attributes and methods reach each env by its global index."""
+    import functools
+
+    from vtrl.encoded_env import EncoderFeatures
+    from vtrl.vec_encoded import EncodedDummyVecEnv
+    from vtrl.vec_grouped import GroupedSubprocVecEnv
+
+    features = EncoderFeatures(encoder_dir)
+    fns = [functools.partial(_small_cell, j) for j in range(3)]
+    grouped = GroupedSubprocVecEnv(fns, workers=2, spec=(str(encoder_dir), False, False),
+                                   observation_space=features.space)
+    local = EncodedDummyVecEnv([f for f in fns], features)
+    try:
+        assert grouped.groups == [[0, 1], [2]] and grouped.observation_space == features.space
+        for venv in (grouped, local):
+            venv.seed(11)
+        za, zb = grouped.reset(), local.reset()
+        assert za.shape == (3, 16) and za.dtype == np.float32
+        np.testing.assert_allclose(za, zb, rtol=1e-5, atol=1e-5)
+        assert not np.allclose(za[0], za[2])
+        actions = np.tile([[0.5, 0.0, -0.3]], (3, 1)) * np.arange(1, 4)[:, None]
+        for _ in range(3):
+            (za, ra, da, ia), (zb, rb, db, ib) = grouped.step(actions), local.step(actions)
+            np.testing.assert_allclose(za, zb, rtol=1e-5, atol=1e-5)
+            np.testing.assert_allclose(ra, rb, rtol=1e-6)
+            assert np.array_equal(da, db)
+        assert da.all()  # max_steps 3: truncated, reset
+        for a, b in zip(ia, ib):
+            assert a["terminal_observation"].shape == (16,)
+            np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"], rtol=1e-5, atol=1e-5)
+        grouped.set_attr("tag", "a")
+        grouped.set_attr("tag", "c", indices=[2])
+        assert grouped.get_attr("tag") == ["a", "a", "c"]
+        assert grouped.get_attr("tag", indices=[2, 0]) == ["c", "a"]
+        assert grouped.env_method("get_wrapper_attr", "tag", indices=[1, 2]) == ["a", "c"]
+    finally:
+        grouped.close()
+        local.close()
+    with pytest.raises(ValueError, match=r"workers must be between 1 and the number of envs \(3\), got 4"):
+        GroupedSubprocVecEnv(fns, workers=4)
+
+
 def test_encoded_dummy_vec_env_rejects_cells_the_encoder_cannot_read(encoder_dir):
     from vtrl.encoded_env import EncoderFeatures
     from vtrl.vec_encoded import EncodedDummyVecEnv
@@ -355,8 +404,24 @@ def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encode
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
     assert "vec_env" not in read_policy_metadata(tmp_path / "sub")["policy_config"]
     assert read_policy_metadata(tmp_path / "dummy")["policy_config"]["vec_env"] == "dummy"
-    with pytest.raises(ValueError, match="vec_env must be one of subproc, dummy"):
+    with pytest.raises(ValueError, match="vec_env must be one of subproc, dummy, grouped"):
         _tiny(vec_env="threads")
+
+
+def test_grouped_vec_env_trains_and_sees_what_subprocesses_see(encoder_dir, tmp_path):
+    """--vec-env grouped with 3 envs: the first rollout's episodes (same seeds, the same untrained policy)
+    are the subprocess workers' to float rounding, and the run records how its envs ran."""
+    config = _tiny(envs=3, episodes=3, eval_episodes=0, steps_per_update=24)
+    train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
+    train_policy(encoder_dir, tmp_path / "grouped", dataclasses.replace(config, vec_env="grouped"), progress=False)
+    rows = {name: [json.loads(x) for x in (tmp_path / name / "episodes.jsonl").read_text().splitlines()]
+            for name in ("sub", "grouped")}
+    first = {name: sorted((r["env"], r["episode_return"]) for r in rs if r["timesteps"] <= 24)
+             for name, rs in rows.items()}
+    assert [e for e, _ in first["grouped"]] == [e for e, _ in first["sub"]] == [0, 1, 2]
+    for (_, a), (_, b) in zip(first["grouped"], first["sub"]):
+        assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
+    assert read_policy_metadata(tmp_path / "grouped")["policy_config"]["vec_env"] == "grouped"
 
 
 # ------------------------------------------------------------------------------------------------ CLI

@@ -39,13 +39,45 @@ def _time_bare(venv, actions: np.ndarray, steps: int) -> float:
     return done / (time.perf_counter() - started)
 
 
+def _bare_venv(options: dict, envs: int, vec_env: str):
+    """`envs` bare cells (dict observations, images rendered) in the VecEnv kind `vec_env`."""
+    import functools
+    import os
+
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
+
+    from .policy import make_cell
+
+    fns = [functools.partial(make_cell, options) for _ in range(envs)]
+    if envs == 1 or vec_env == "dummy":
+        return DummyVecEnv(fns)
+    if vec_env == "grouped":
+        from .vec_grouped import GroupedSubprocVecEnv
+
+        return GroupedSubprocVecEnv(fns, workers=min(envs, os.cpu_count() or 1))
+    return SubprocVecEnv(fns, start_method="spawn")
+
+
+def bare_layouts(envs: int, vec_env: str, cores: int) -> list[tuple[int, str]]:
+    """The bare-env layouts timed for the fastest bare env this machine reaches: one env in this process, one
+    subprocess env per core, two per core grouped per core, and the compared layout itself."""
+    layouts = [(1, "dummy"), (cores, "subproc"), (2 * cores, "grouped"), (envs, "dummy" if envs == 1 else vec_env)]
+    seen: list[tuple[int, str]] = []
+    for n, kind in layouts:
+        kind = "dummy" if n == 1 else kind
+        if (n, kind) not in seen and not (kind == "grouped" and n < 2):
+            seen.append((n, kind))
+    return seen
+
+
 def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = None, envs: int = 1,
                  steps: int = 512, repeats: int = 3, seed: int = 0, max_steps: int = 500,
-                 threads: int = 1, vec_env: str = "subproc") -> dict[str, Any]:
+                 threads: int = 1, vec_env: str = "subproc", fastest_bare: bool = True) -> dict[str, Any]:
+    """The TRPO loop against the bare env in the same VecEnv (module docstring), and, with `fastest_bare`,
+    against the fastest bare env this machine reaches (bare_layouts, each timed in this run)."""
     import torch
     from sb3_contrib import TRPO
     from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
     from .encoded_env import EncoderFeatures, make_features
     from .policy import PolicyConfig, make_cell, make_vec_env, resolve_encoder
@@ -94,14 +126,35 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         for g in groups:
             features.batch(g)
         batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * chunk)
+
+    flops = fast_ms = matmul = None
+    if isinstance(features, EncoderFeatures):  # the encoder's FLOPs per observation and this core's dense rate
+        from vtmodels.bench import count_flops, matmul_gflop_per_s
+
+        from .encoded_env import as_encoder_batches
+
+        one = as_encoder_batches(observations[:1], features.modalities)
+        traced = features.encoder.traced
+        features.encoder.traced = False
+        with torch.no_grad():
+            flops = count_flops(lambda: features.encoder(one))
+        features.encoder.traced = traced
+        matmul = matmul_gflop_per_s()
+        fast_ms = 1e3 * flops / (matmul * 1e9)
+    if vec_env == "grouped" and isinstance(features, EncoderFeatures) and envs > 1:
+        import os
+
+        chunk = -(-envs // min(envs, os.cpu_count() or 1))  # a worker's batch
+        groups = [[observations[(i + j) % len(observations)] for j in range(chunk)] for i in range(16)]
+        for g in groups[:3]:
+            features.batch(g)
+        started = time.perf_counter()
+        for g in groups:
+            features.batch(g)
+        batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * chunk)
     probe.close()
 
-    import functools
-
-    if envs == 1 or vec_env == "dummy":
-        bare = DummyVecEnv([functools.partial(make_cell, options) for _ in range(envs)])
-    else:
-        bare = SubprocVecEnv([functools.partial(make_cell, options) for _ in range(envs)], start_method="spawn")
+    bare = _bare_venv(options, envs, vec_env)
     train_venv = make_vec_env(options, features, config, [0] * envs, enc_dir)
     try:
         bare.seed(seed)
@@ -148,6 +201,25 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         train_venv.close()
     env_rate = statistics.median(bare_rates)
     loop_rate = statistics.median(loop_rates)
+    layout = (envs, "dummy" if envs == 1 else vec_env)
+    bare_by_layout = {f"{layout[0]} {layout[1]}": env_rate}
+    if fastest_bare:
+        import os
+
+        for n, kind in bare_layouts(envs, vec_env, os.cpu_count() or 1):
+            if (n, kind) == layout:
+                continue
+            venv = _bare_venv(options, n, kind)
+            try:
+                venv.seed(seed)
+                venv.reset()
+                acts = rng.uniform(-1, 1, (256, n, 3)) * probe.config.max_displacement
+                _time_bare(venv, acts, steps)  # warm-up
+                bare_by_layout[f"{n} {kind}"] = statistics.median(_time_bare(venv, acts, steps)
+                                                                  for _ in range(repeats))
+            finally:
+                venv.close()
+    fastest = max(bare_by_layout, key=bare_by_layout.get)
     return {
         "peg": peg,
         "image_size": image_size,
@@ -166,6 +238,14 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         "features_ms_per_obs": features_ms,
         "features_ms_per_obs_batched": batched_ms,
         "features_batch": chunk if batched_ms is not None else 1,
+        "encoder_mflop_per_obs": flops / 1e6 if flops is not None else None,
+        "matmul_gflop_per_s": matmul,
+        "encoder_ms_per_obs_at_matmul_rate": fast_ms,
+        "bare_steps_per_s_by_layout": bare_by_layout,
+        "fastest_bare_layout": fastest,
+        "fastest_bare_steps_per_s": bare_by_layout[fastest],
+        "ratio_to_fastest_bare": loop_rate / bare_by_layout[fastest],
+        "target_ratio_to_fastest_bare": 0.7,
         "runs": {"env_steps_per_s": bare_rates, "trpo_steps_per_s": loop_rates,
                  "rollout_steps_per_s": rollout_rates, "update_seconds": update_s},
         "target_ratio": 0.75,

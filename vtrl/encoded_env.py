@@ -43,7 +43,7 @@ import gymnasium as gym
 import numpy as np
 
 VISION = ("rgb", "depth")
-VEC_ENVS = ("subproc", "dummy")  # how several training envs run: PolicyConfig.vec_env, policy.make_vec_env
+VEC_ENVS = ("subproc", "dummy", "grouped")  # how several training envs run: PolicyConfig.vec_env, policy.make_vec_env
 
 PRIVILEGED_LAYOUT: tuple[tuple[str, int, float], ...] = (
     ("peg_in_hole", 3, 20.0),

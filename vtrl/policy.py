@@ -167,7 +167,8 @@ class PolicyConfig:
     eval_seed: int = 1_000_003
     threads: int = 1
     device: str = "cpu"
-    vec_env: str = "subproc"  # envs > 1: "subproc" (one process per env) or "dummy" (all in this one)
+    vec_env: str = "subproc"  # envs > 1: "subproc" (one process per env), "dummy" (all in this one) or
+    # "grouped" (one process per core, each encoding its envs in one batch: vtrl.vec_grouped)
 
     def __post_init__(self):
         from vtdata.cell.shapes import PEG_SHAPES
@@ -576,7 +577,10 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
       (EncoderFeatures) encodes the first half's observations on a second thread while the second half
       simulates (:class:`vtrl.vec_encoded.EncodedDummyVecEnv`; with one env: the per-env z bit for bit);
     * vec_env "subproc" (default for envs > 1): a SubprocVecEnv of spawned workers, one torch thread each,
-      each encoding its own observations with its own copy of the encoder from `encoder_dir`.
+      each encoding its own observations with its own copy of the encoder from `encoder_dir`;
+    * vec_env "grouped": one spawned worker per core (at most one per env), each stepping its share of the
+      cells and encoding their observations as one batch with its copy of the encoder
+      (:class:`vtrl.vec_grouped.GroupedSubprocVecEnv`).
 
     The privileged state and the end-to-end baseline's raw observation are made inside each env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
@@ -597,6 +601,16 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
         return DummyVecEnv(fns)
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
         ((str(encoder_dir), config.with_proprio, config.with_hole_estimate) if encoder_dir is not None else None)
+    if config.vec_env == "grouped":
+        from .vec_grouped import GroupedSubprocVecEnv
+
+        encoded = isinstance(features, EncoderFeatures)
+        fns = [functools.partial(make_training_env, options, RAW_CELL if encoded else spec, config.seed, j,
+                                 config.envs, starts[j], config.reward_scale, None, credit, shaping)
+               for j in range(config.envs)]
+        return GroupedSubprocVecEnv(fns, workers=min(config.envs, os.cpu_count() or 1),
+                                    spec=spec if encoded else None, threads=1,
+                                    observation_space=features.space if encoded else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
                              config.reward_scale, 1, credit, shaping) for j in range(config.envs)]
     from vtdata.files import call_dying_with_parent  # a worker ends with the trainer (kill -9 included)
