@@ -222,11 +222,13 @@ stages:
     inputs: {dataset: collect-v2, add: collect-dagger1}
     config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}
   - {name: push-dagger1, kind: push, inputs: {dataset: merge-dagger1}}
+  # 4 epochs of twice the frames: the same number of gradient steps as repr-hole's 8, so the data is the change
   - name: repr-hole-dagger1
     kind: train-repr
     inputs: {dataset: push-dagger1}
     config:
       <<: *repr
+      epochs: 4
       model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
   - {name: probe-hole-onpolicy, kind: probe, inputs: {model: repr-hole, policy: pol-hole-shape100-s0},
      config: &probe_on {episodes: 40, steps: 200, seed: 99}}
