@@ -498,3 +498,30 @@ def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbation
     assert any("| square | square | camera occluded, steps 2-6 |" in r for r in rows)
     assert (out / "evaluations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "evaluations.png" in data["files"]
+
+
+def test_compare_lists_hole_estimates_and_keeps_on_policy_probes_out_of_the_probe_column(tmp_path):
+    from vtrl.experiments import _probes, hole_estimates
+
+    def probe(name, model, policy=None, head=None, started="2026-01-01T00:00:0"):
+        path = tmp_path / f"{name}.json"
+        result = {"episodes": 40, "steps": 200, "frames": 7000, "mlp": {"xy_error_mm": 17.7},
+                  "linear": {"xy_baseline_mm": 49.4}}
+        if head:
+            result["hole_head"] = head
+        path.write_text(json.dumps(result))
+        inputs = {"model": {"stage": model}, **({"policy": {"stage": policy}} if policy else {})}
+        return {"stage": name, "kind": "probe", "inputs": inputs, "output": {"path": str(path)},
+                "started": started + str(len(name) % 10)}
+
+    head = {"xy_error_mm": 56.5, "near_xy_error_mm": 16.6, "contact_xy_error_mm": 31.8}
+    manifests = {m["stage"]: m for m in (
+        probe("probe-paper", "repr-paper"),
+        probe("probe-hole", "repr-hole", head={**head, "xy_error_mm": 11.6}),
+        probe("probe-hole-onpolicy", "repr-hole", policy="pol-hole-s0", head=head))}
+    probes = _probes(manifests)
+    assert set(probes) == {"repr-paper", "repr-hole"} and probes["repr-hole"]["hole_head"]["xy_error_mm"] == 11.6
+    rows = {r["stage"]: r for r in hole_estimates(manifests)}
+    assert set(rows) == {"probe-hole", "probe-hole-onpolicy"}
+    assert rows["probe-hole-onpolicy"]["policy_stage"] == "pol-hole-s0"
+    assert rows["probe-hole-onpolicy"]["hole_head"] == head and rows["probe-hole"]["policy_stage"] is None

@@ -109,16 +109,41 @@ def _spec_stage_names(record: dict) -> set[str]:
 
 
 def _probes(manifests: dict[str, dict]) -> dict[str, dict]:
-    """representation stage -> the result of its probe stage (vt probe), when the run has one."""
+    """representation stage -> the result of its probe stage (vt probe), when the run has one. A probe whose
+    episodes a policy drives (a policy input) measures something else: hole_estimates lists it."""
     out = {}
     for m in manifests.values():
         stage = ((m.get("inputs") or {}).get("model") or {}).get("stage")
-        if m.get("kind") == "probe" and stage:
+        if m.get("kind") == "probe" and stage and "policy" not in (m.get("inputs") or {}):
             try:
                 out[stage] = json.loads(Path(m["output"]["path"]).read_text(encoding="utf-8"))
             except (OSError, ValueError, KeyError):
                 continue
     return out
+
+
+def hole_estimates(manifests: dict[str, dict]) -> list[dict[str, Any]]:
+    """Every probe stage that scored an encoder's own hole head (vt probe on an encoder trained with
+    hole_weight), in the order they ran: on the probe's random and heuristic episodes, or on the states a
+    trained policy visits (a probe stage with a policy input)."""
+    rows = []
+    for m in sorted(manifests.values(), key=lambda m: m.get("started") or ""):
+        if m.get("kind") != "probe":
+            continue
+        try:
+            result = json.loads(Path(m["output"]["path"]).read_text(encoding="utf-8"))
+        except (OSError, ValueError, KeyError):
+            continue
+        head = result.get("hole_head")
+        if not head:
+            continue
+        inputs = m.get("inputs") or {}
+        rows.append({"stage": m["stage"], "model_stage": (inputs.get("model") or {}).get("stage"),
+                     "policy_stage": (inputs.get("policy") or {}).get("stage"), "episodes": result.get("episodes"),
+                     "steps": result.get("steps"), "frames": result.get("frames"), "hole_head": head,
+                     "mlp_xy_error_mm": (result.get("mlp") or {}).get("xy_error_mm"),
+                     "xy_baseline_mm": (result.get("linear") or {}).get("xy_baseline_mm")})
+    return rows
 
 
 def collect_arms(run_dir: str | Path) -> dict[str, Any]:
@@ -186,7 +211,7 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
     if (run_dir / "run.json").is_file():
         r = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
         run = {"spec": r.get("spec"), "spec_path": r.get("spec_path"), "overrides": r.get("overrides")}
-    return {"run_dir": str(run_dir), "run": run, "arms": arms}
+    return {"run_dir": str(run_dir), "run": run, "arms": arms, "hole_estimates": hole_estimates(manifests)}
 
 
 def _condition(options: dict) -> str:
@@ -387,6 +412,26 @@ def render_markdown(data: dict[str, Any]) -> str:
                          f"{_pct(g['completion_mean'])}{spread} | "
                          + (" / ".join(_pct(sh.get(k)) for k in ORDER[1:]) if sh else "-")
                          + f" | {probe_err} | {probe_r2} |")
+    estimates = data.get("hole_estimates") or []
+    if estimates:
+        def mm(v):
+            return "-" if v is None else f"{v:.1f}"
+        lines += ["", "## The encoder's own hole estimate, on the probe's states and on a policy's", "",
+                  "The hole head of an encoder trained with the hindsight hole target (no fit): its mean horizontal "
+                  "error against the truth over every frame, the frames within 20 mm of the hole and the frames in "
+                  "contact, on the probe's random and heuristic episodes or on the states a trained policy visits "
+                  "(the probe's episodes driven by that policy); the MLP probe fitted on the same frames, and "
+                  "predicting the mean, beside it.", "",
+                  "| probe stage | representation stage | episodes driven by | episodes x steps | hole head: all / "
+                  "near the hole / in contact (mm) | MLP probe (mm) | the mean (mm) |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in estimates:
+            h = r["hole_head"]
+            lines.append(f"| {r['stage']} | {r['model_stage'] or '-'} | "
+                         f"{r['policy_stage'] or 'random and heuristic policies'} | {r['episodes']} x {r['steps']} | "
+                         f"{mm(h.get('xy_error_mm'))} / {mm(h.get('near_xy_error_mm'))} / "
+                         f"{mm(h.get('contact_xy_error_mm'))} | {mm(r['mlp_xy_error_mm'])} | "
+                         f"{mm(r['xy_baseline_mm'])} |")
     for key, title in (("hole_noise_mm", "hole position error (mm, per axis)"),
                        ("box_range_mm", "box placement range (+- mm; 999: the default 120 x 240 mm)")):
         sweep = _sweep(groups, key)
