@@ -263,6 +263,9 @@ def _resolve_inputs(cls, raw: Any, label: str, earlier: list[StageSpec]) -> dict
         value = raw.get(slot)
         if value is None and slot in getattr(cls, "optional_inputs", ()):
             continue  # used only when the spec names it
+        if value is None and slot in getattr(cls, "explicit_inputs", ()):
+            raise SpecError(f"{where}: {cls.kind} needs its inputs named ({', '.join(cls.explicit_inputs)}): set "
+                            f"{where} to an earlier stage, a store reference NAME@VERSION or a folder")
         if value is None:
             producers = [s for s in earlier if s.cls.output == kind]
             if not producers:

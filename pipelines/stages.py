@@ -283,6 +283,7 @@ class Stage:
     runtime_type: ClassVar[str | type] = NoRuntime
     inputs: ClassVar[dict[str, str]] = {}
     optional_inputs: ClassVar[tuple[str, ...]] = ()  # slots used only when the spec names them
+    explicit_inputs: ClassVar[tuple[str, ...]] = ()  # slots the spec must name (no earlier stage by default)
     output: ClassVar[str] = "dataset"
     resumable: ClassVar[bool] = False  # True: a failed run's folder is kept and the rerun continues it
     unfingerprinted: ClassVar[tuple[str, ...]] = ()  # config fields that change how fast, not what
@@ -458,7 +459,7 @@ class Collect(Stage):
         bar.close()
         figures = {**_dataset_figures(out), "seed": config.seed, "policy": config.policy, "pegs": list(config.pegs)}
         if config.explore_with is not None:
-            figures["explore_with"] = ctx.inputs["policy"].id
+            figures["explore_with"] = ctx.inputs["policy"].id if "policy" in ctx.inputs else config.explore_with
         if "outcomes" in result:
             figures["outcomes"] = result["outcomes"]
         if result.get("simulated"):
@@ -504,12 +505,16 @@ class Merge(Label):
     help = "append one dataset's episodes to another's and relabel both with the same parameters (vt merge); " \
            "inputs: dataset (first) and add"
     inputs = {"dataset": "dataset", "add": "dataset"}
+    explicit_inputs = ("dataset", "add")  # no default: the latest dataset would be merged with itself
 
     def run(self, ctx):
         from vtdata.merge import merge_datasets
         from vtdata.store import content_hash
 
         first, add = ctx.inputs["dataset"], ctx.inputs["add"]
+        if first.id == add.id:
+            raise StageError(f"inputs dataset and add are the same dataset ({first.id}): merging it with itself "
+                             f"would repeat every episode; name two datasets")
         out = ctx.out_dir / "dataset"
         merge_datasets([Path(first.path), Path(add.path)], out, contact=ctx.config.contact,
                        alignment=ctx.config.alignment, vt_meta={"merged_from": [first.id, add.id]})

@@ -281,8 +281,10 @@ def test_the_episode_writer_writes_lerobots_shard(tmp_path):
 
     from vtdata.collect import write_shard, write_shard_lerobot
 
-    config = CollectConfig(policy="heuristic", pegs=("square",), episodes=1, seed=2, max_steps=40, image_size=32)
+    # random episodes run to max_steps: 130 frames, so the statistics sample 100 of them as lerobot does
+    config = CollectConfig(policy="random", pegs=("square",), episodes=1, seed=2, max_steps=130, image_size=32)
     frames, summary = simulate_episode(config, 0)
+    assert summary["frames"] == 130 and len(sample_indices(130)) == 100
     ours, ref = tmp_path / "ours", tmp_path / "ref"
     write_shard(frames, summary, config, ours)
     write_shard_lerobot(frames, summary, config, ref)
@@ -292,6 +294,13 @@ def test_the_episode_writer_writes_lerobots_shard(tmp_path):
     episodes = "meta/episodes/chunk-000/file-000.parquet"
     differ = [f for f in files if not filecmp.cmp(ours / f, ref / f, shallow=False)]
     assert set(differ) <= {episodes, "meta/stats.json"}
+    stats = {name: json.loads((root / "meta" / "stats.json").read_text()) for name, root in (("a", ours), ("b", ref))}
+    assert stats["a"].keys() == stats["b"].keys()
+    for key in stats["a"]:
+        for stat in stats["a"][key]:
+            if key == schema.RGB and stat in ("mean", "std"):
+                continue
+            assert stats["a"][key][stat] == stats["b"][key][stat], (key, stat)
     a, b = pq.read_table(ours / episodes), pq.read_table(ref / episodes)
     assert a.schema.equals(b.schema)
     camera = f"stats/{schema.RGB}/"
@@ -303,6 +312,7 @@ def test_the_episode_writer_writes_lerobots_shard(tmp_path):
         lerobots = np.asarray(b[camera + stat].to_pylist()[0], dtype=np.float64).ravel()
         np.testing.assert_allclose(got, truth, rtol=1e-6)
         np.testing.assert_allclose(lerobots, truth, rtol=2e-2)  # lerobot's float32 sums
+        np.testing.assert_allclose(np.asarray(stats["a"][schema.RGB][stat], np.float64).ravel(), truth, rtol=1e-6)
 
 
 def test_the_episode_writer_refuses_an_array_of_the_wrong_shape(tmp_path):
@@ -310,8 +320,12 @@ def test_the_episode_writer_refuses_an_array_of_the_wrong_shape(tmp_path):
 
     config = CollectConfig(policy="random", pegs=("square",), episodes=1, seed=0, max_steps=5, image_size=32)
     frames, summary = simulate_episode(config, 0)
-    frames[schema.STATE] = frames[schema.STATE][:, :5]
+    state = frames[schema.STATE]
+    frames[schema.STATE] = state[:, :5]
     with pytest.raises(ValueError, match=r"observation.state has shape \(5, 5\), the schema says \(5, 13\)"):
+        write_shard(frames, summary, config, tmp_path / "shard")
+    frames[schema.STATE] = state.astype(np.float64)
+    with pytest.raises(ValueError, match=r"observation.state is float64, the schema says float32"):
         write_shard(frames, summary, config, tmp_path / "shard")
     assert not (tmp_path / "shard").exists()
 

@@ -169,8 +169,22 @@ def test_encoded_dummy_vec_env_gives_each_env_its_own_z(encoder_dir, envs):
     venv.close()
 
 
-def _small_cell(rank: int):
-    return PegInsertionEnv(image_size=32, max_steps=3)
+def _small_cell(rank: int, max_steps: int = 3):
+    return PegInsertionEnv(image_size=32, max_steps=max_steps)
+
+
+class _FailingCell(PegInsertionEnv):
+    """A cell whose third step raises (an env failing inside a grouped worker)."""
+
+    def step(self, action):
+        self._steps_taken = getattr(self, "_steps_taken", 0) + 1
+        if self._steps_taken >= 3:
+            raise FloatingPointError("the cell's third step failed")
+        return super().step(action)
+
+
+def _failing_cell(rank: int):
+    return _FailingCell(image_size=32, max_steps=50) if rank == 2 else PegInsertionEnv(image_size=32, max_steps=50)
 
 
 def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
@@ -184,7 +198,8 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
     from vtrl.vec_grouped import GroupedSubprocVecEnv
 
     features = EncoderFeatures(encoder_dir)
-    fns = [functools.partial(_small_cell, j) for j in range(3)]
+    # the envs end on different steps (2, 3, 3), so a worker encodes the terminal observations of some of its envs
+    fns = [functools.partial(_small_cell, j, max_steps) for j, max_steps in enumerate((2, 3, 3))]
     grouped = GroupedSubprocVecEnv(fns, workers=2, spec=(str(encoder_dir), False, False),
                                    observation_space=features.space)
     local = EncodedDummyVecEnv([f for f in fns], features)
@@ -197,15 +212,21 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
         np.testing.assert_allclose(za, zb, rtol=1e-5, atol=1e-5)
         assert not np.allclose(za[0], za[2])
         actions = np.tile([[0.5, 0.0, -0.3]], (3, 1)) * np.arange(1, 4)[:, None]
+        ended = []
         for _ in range(3):
             (za, ra, da, ia), (zb, rb, db, ib) = grouped.step(actions), local.step(actions)
             np.testing.assert_allclose(za, zb, rtol=1e-5, atol=1e-5)
             np.testing.assert_allclose(ra, rb, rtol=1e-6)
             assert np.array_equal(da, db)
-        assert da.all()  # max_steps 3: truncated, reset
-        for a, b in zip(ia, ib):
-            assert a["terminal_observation"].shape == (16,)
-            np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"], rtol=1e-5, atol=1e-5)
+            ended.append(da.tolist())
+            for a, b in zip(ia, ib):
+                assert ("terminal_observation" in a) == ("terminal_observation" in b)
+                if "terminal_observation" in a:
+                    assert a["terminal_observation"].shape == (16,)
+                    np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"], rtol=1e-5,
+                                               atol=1e-5)
+        assert ended == [[False, False, False], [True, False, False], [False, True, True]]
+        assert len(grouped.reset_infos) == 3
         grouped.set_attr("tag", "a")
         grouped.set_attr("tag", "c", indices=[2])
         assert grouped.get_attr("tag") == ["a", "a", "c"]
@@ -216,6 +237,33 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
         local.close()
     with pytest.raises(ValueError, match=r"workers must be between 1 and the number of envs \(3\), got 4"):
         GroupedSubprocVecEnv(fns, workers=4)
+
+
+def test_a_failing_env_in_a_grouped_worker_raises_its_error_and_close_does_not_hang():
+    """The third env (second worker) raises on its third step: step raises WorkerError with the env's own
+    error, the other worker's answer is read too, and close() ends both workers promptly."""
+    import functools
+    import time
+
+    from vtrl.vec_grouped import GroupedSubprocVecEnv, WorkerError
+
+    venv = GroupedSubprocVecEnv([functools.partial(_failing_cell, j) for j in range(3)], workers=2)
+    try:
+        venv.seed(0)
+        venv.reset()
+        assert venv.has_attr("config") and not venv.has_attr("no_such_attribute")
+        with pytest.raises(WorkerError, match="no_such_attribute"):
+            venv.get_attr("no_such_attribute")
+        actions = np.zeros((3, 3))
+        venv.step(actions)
+        venv.step(actions)
+        with pytest.raises(WorkerError, match=r"worker 1 \(envs 2-2\)(.|\n)*the cell's third step failed"):
+            venv.step(actions)
+    finally:
+        started = time.perf_counter()
+        venv.close()
+        assert time.perf_counter() - started < 10
+    assert not any(p.is_alive() for p in venv.processes)
 
 
 def test_encoded_dummy_vec_env_rejects_cells_the_encoder_cannot_read(encoder_dir):
@@ -408,9 +456,12 @@ def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encode
         _tiny(vec_env="threads")
 
 
-def test_grouped_vec_env_trains_and_sees_what_subprocesses_see(encoder_dir, tmp_path):
+def test_grouped_vec_env_trains_and_sees_what_subprocesses_see(encoder_dir, tmp_path, monkeypatch):
     """--vec-env grouped with 3 envs: the first rollout's episodes (same seeds, the same untrained policy)
     are the subprocess workers' to float rounding, and the run records how its envs ran."""
+    import vtrl.vec_grouped
+
+    monkeypatch.setattr(vtrl.vec_grouped, "usable_cores", lambda: 2)  # 3 envs in 2 workers: a batch of 2 and 1
     config = _tiny(envs=3, episodes=3, eval_episodes=0, steps_per_update=24)
     train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
     train_policy(encoder_dir, tmp_path / "grouped", dataclasses.replace(config, vec_env="grouped"), progress=False)

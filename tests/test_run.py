@@ -525,3 +525,10 @@ def test_compare_lists_hole_estimates_and_keeps_on_policy_probes_out_of_the_prob
     assert set(rows) == {"probe-hole", "probe-hole-onpolicy"}
     assert rows["probe-hole-onpolicy"]["policy_stage"] == "pol-hole-s0"
     assert rows["probe-hole-onpolicy"]["hole_head"] == head and rows["probe-hole"]["policy_stage"] is None
+
+
+def test_a_merge_stage_must_name_both_datasets():
+    spec = json.loads(json.dumps(TINY))
+    spec["stages"].append({"name": "merge-x", "kind": "merge", "inputs": {"add": "push"}})
+    with pytest.raises(SpecError, match=r"merge-x.inputs.dataset: merge needs its inputs named \(dataset, add\)"):
+        spec_from_dict(spec, path="t.yaml")

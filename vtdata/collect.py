@@ -314,11 +314,18 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
         dataset_writer.embed_images = _no_images_to_embed
     n = int(summary["frames"])
     for key, ft in features.items():
-        if key in frames and (frames[key].shape[0] != n or tuple(frames[key].shape[1:]) != tuple(ft["shape"])):
+        if key not in frames:
+            continue
+        if frames[key].shape[0] != n or tuple(frames[key].shape[1:]) != tuple(ft["shape"]):
             raise ValueError(f"episode {summary['index']}: {key} has shape {frames[key].shape}, the schema says "
                              f"({n}, {', '.join(map(str, ft['shape']))})")
+        want = np.dtype("uint8" if ft["dtype"] in ("video", "image") else ft["dtype"])
+        if frames[key].dtype != want:  # lerobot's add_frame refuses these; its statistics would see the wrong type
+            raise ValueError(f"episode {summary['index']}: {key} is {frames[key].dtype}, the schema says {want}")
     dataset = _create_shard(root, features, image_writer_threads=0)
     writer, meta = dataset.writer, dataset.meta
+    if meta.depth_keys:  # encode_video and the /255 of the statistics are for RGB videos
+        raise ValueError(f"write_shard writes RGB videos only; the schema has depth videos {meta.depth_keys}")
     task = schema.task_sentence(summary["peg"])
     episode = 0
     meta.save_episode_tasks([task])
@@ -366,8 +373,8 @@ def write_shard(frames: dict[str, np.ndarray], summary: dict, config: CollectCon
 def uint8_image_stats(images: np.ndarray) -> dict[str, np.ndarray]:
     """lerobot's get_feature_stats(images, axis=(0, 2, 3), keepdims=True) for (N, C, H, W) uint8 images, from
     each channel's 256 value counts: min, max, the 5000-bin histograms and so the quantiles and count are
-    lerobot's exactly; mean and std are exact sums rounded to float32 once, where lerobot accumulates N*H*W
-    values in float32 (they agree to about 1e-6). lerobot reduces a (N*H*W, C) float32 copy along its long
+    lerobot's exactly; mean and std come from float64 sums rounded to float32 once, where lerobot accumulates
+    N*H*W values in float32 (its std is off by up to 0.5 % on 128 px frames). lerobot reduces a (N*H*W, C) float32 copy along its long
     axis, 0.3 s for a hundred 128 px frames; this takes a few ms."""
     from lerobot.datasets.compute_stats import RunningQuantileStats, _reshape_stats_by_axis
 
@@ -387,6 +394,8 @@ def uint8_image_stats(images: np.ndarray) -> dict[str, np.ndarray]:
     running._histograms = [np.histogram(values.astype(np.float32), bins=running._bin_edges[i], weights=counts[i])[0]
                            for i in range(c)]
     stats = running.get_statistics()
+    mean = (counts @ values) / total  # the spread from float64 sums (get_statistics subtracts float32 ones)
+    stats["std"] = np.sqrt(np.maximum(0.0, (counts @ values ** 2) / total - mean ** 2)).astype(np.float32)
     stats["count"] = np.array([n])
     return _reshape_stats_by_axis(stats, (0, 2, 3), True, images.shape)
 

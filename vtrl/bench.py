@@ -42,7 +42,6 @@ def _time_bare(venv, actions: np.ndarray, steps: int) -> float:
 def _bare_venv(options: dict, envs: int, vec_env: str):
     """`envs` bare cells (dict observations, images rendered) in the VecEnv kind `vec_env`."""
     import functools
-    import os
 
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
@@ -52,9 +51,9 @@ def _bare_venv(options: dict, envs: int, vec_env: str):
     if envs == 1 or vec_env == "dummy":
         return DummyVecEnv(fns)
     if vec_env == "grouped":
-        from .vec_grouped import GroupedSubprocVecEnv
+        from .vec_grouped import GroupedSubprocVecEnv, usable_cores
 
-        return GroupedSubprocVecEnv(fns, workers=min(envs, os.cpu_count() or 1))
+        return GroupedSubprocVecEnv(fns, workers=min(envs, usable_cores()))
     return SubprocVecEnv(fns, start_method="spawn")
 
 
@@ -142,9 +141,9 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         matmul = matmul_gflop_per_s()
         fast_ms = 1e3 * flops / (matmul * 1e9)
     if vec_env == "grouped" and isinstance(features, EncoderFeatures) and envs > 1:
-        import os
+        from .vec_grouped import usable_cores
 
-        chunk = -(-envs // min(envs, os.cpu_count() or 1))  # a worker's batch
+        chunk = -(-envs // min(envs, usable_cores()))  # a worker's batch
         groups = [[observations[(i + j) % len(observations)] for j in range(chunk)] for i in range(16)]
         for g in groups[:3]:
             features.batch(g)
@@ -204,9 +203,9 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     layout = (envs, "dummy" if envs == 1 else vec_env)
     bare_by_layout = {f"{layout[0]} {layout[1]}": env_rate}
     if fastest_bare:
-        import os
+        from .vec_grouped import usable_cores
 
-        for n, kind in bare_layouts(envs, vec_env, os.cpu_count() or 1):
+        for n, kind in bare_layouts(envs, vec_env, usable_cores()):
             if (n, kind) == layout:
                 continue
             venv = _bare_venv(options, n, kind)

@@ -56,6 +56,7 @@ from __future__ import annotations
 import vtdata  # noqa: F401  (MUJOCO_GL before mujoco; registers the env) - keep first
 
 import dataclasses
+import copy
 import functools
 import io
 import json
@@ -556,6 +557,8 @@ def make_training_env(options: dict[str, Any], features, seed: int, rank: int, e
         torch.set_num_threads(threads)
     env = make_cell(options)
     env = SeededEpisodes(env, seed, rank, envs, start)
+    if isinstance(features, PrivilegedFeatures):  # its own: envs in one process would share one per-episode noise
+        features = copy.deepcopy(features)
     if not (isinstance(features, str) and features == RAW_CELL):
         env = wrap_features(env, make_features(features))
     shape = env.action_space.shape
@@ -602,13 +605,13 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
         ((str(encoder_dir), config.with_proprio, config.with_hole_estimate) if encoder_dir is not None else None)
     if config.vec_env == "grouped":
-        from .vec_grouped import GroupedSubprocVecEnv
+        from .vec_grouped import GroupedSubprocVecEnv, usable_cores
 
         encoded = isinstance(features, EncoderFeatures)
         fns = [functools.partial(make_training_env, options, RAW_CELL if encoded else spec, config.seed, j,
                                  config.envs, starts[j], config.reward_scale, None, credit, shaping)
                for j in range(config.envs)]
-        return GroupedSubprocVecEnv(fns, workers=min(config.envs, os.cpu_count() or 1),
+        return GroupedSubprocVecEnv(fns, workers=min(config.envs, usable_cores()),
                                     spec=spec if encoded else None, threads=1,
                                     observation_space=features.space if encoded else None)
     fns = [functools.partial(make_training_env, options, spec, config.seed, j, config.envs, starts[j],
