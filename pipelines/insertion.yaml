@@ -239,3 +239,38 @@ stages:
      config: {<<: *policy, shaping: 100.0}}
   - {name: eval-hole-dagger1-shape100-s0, kind: eval, inputs: {policy: pol-hole-dagger1-shape100-s0}, config: *eval,
      runtime: *workers}
+
+  # --- next (not run yet): the merged data trained twice as long (8 epochs: repr-hole-dagger1 spread repr-hole's
+  # gradient steps over twice the frames and lost 0.6-3 mm on the probe's states), and round 2: the round-1
+  # policy explores 400 more placements (episodes 800-1199), merged with round 1's 800
+  - name: repr-hole-dagger1-e8
+    kind: train-repr
+    inputs: {dataset: push-dagger1}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
+  - {name: probe-hole-dagger1-e8-onpolicy, kind: probe,
+     inputs: {model: repr-hole-dagger1-e8, policy: pol-hole-shape100-s0}, config: *probe_on}
+  - name: collect-dagger2
+    kind: collect
+    inputs: {policy: pol-hole-dagger1-shape100-s0}
+    config: {policy: explore, pegs: [square], episodes: 400, seed: 0, first_episode: 800, max_steps: 200,
+             settle_steps: 5, image_size: 64, explore_steps: [20, 150]}
+    runtime: {workers: 2}
+  - name: merge-dagger2
+    kind: merge
+    inputs: {dataset: push-dagger1, add: collect-dagger2}
+    config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}
+  - {name: push-dagger2, kind: push, inputs: {dataset: merge-dagger2}}
+  - name: repr-hole-dagger2
+    kind: train-repr
+    inputs: {dataset: push-dagger2}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
+  - {name: probe-hole-dagger2-onpolicy, kind: probe,
+     inputs: {model: repr-hole-dagger2, policy: pol-hole-dagger1-shape100-s0}, config: *probe_on}
+  - {name: pol-hole-dagger2-shape100-s0, kind: train-policy, inputs: {model: repr-hole-dagger2},
+     config: {<<: *policy, shaping: 100.0}}
+  - {name: eval-hole-dagger2-shape100-s0, kind: eval, inputs: {policy: pol-hole-dagger2-shape100-s0}, config: *eval,
+     runtime: *workers}
