@@ -436,6 +436,14 @@ def test_two_envs_in_subprocesses(encoder_dir, tmp_path):
     assert envs == {0, 1}
 
 
+def _first_rollout(root, names, steps: int) -> dict[str, list]:
+    """(env, return) of each run's episodes that ended within its first `steps` timesteps, by run name."""
+    rows = {name: [json.loads(x) for x in (root / name / "episodes.jsonl").read_text().splitlines()]
+            for name in names}
+    return {name: sorted((r["env"], r["episode_return"]) for r in rs if r["timesteps"] <= steps)
+            for name, rs in rows.items()}
+
+
 def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encoder_dir, tmp_path):
     """--vec-env dummy: both envs in this process, encoded as one batch. Its first rollout (same seeds, the
     same untrained policy) gives the episodes the subprocess workers give, each encoding on its own, to
@@ -443,10 +451,7 @@ def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encode
     config = _tiny(envs=2, episodes=2, eval_episodes=0)
     train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
     train_policy(encoder_dir, tmp_path / "dummy", dataclasses.replace(config, vec_env="dummy"), progress=False)
-    rows = {name: [json.loads(x) for x in (tmp_path / name / "episodes.jsonl").read_text().splitlines()]
-            for name in ("sub", "dummy")}
-    first = {name: sorted((r["env"], r["episode_return"]) for r in rs if r["timesteps"] <= 16)
-             for name, rs in rows.items()}
+    first = _first_rollout(tmp_path, ("sub", "dummy"), 16)
     assert [e for e, _ in first["dummy"]] == [e for e, _ in first["sub"]] == [0, 1]
     for (_, a), (_, b) in zip(first["dummy"], first["sub"]):
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
@@ -465,10 +470,7 @@ def test_grouped_vec_env_trains_and_sees_what_subprocesses_see(encoder_dir, tmp_
     config = _tiny(envs=3, episodes=3, eval_episodes=0, steps_per_update=24)
     train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
     train_policy(encoder_dir, tmp_path / "grouped", dataclasses.replace(config, vec_env="grouped"), progress=False)
-    rows = {name: [json.loads(x) for x in (tmp_path / name / "episodes.jsonl").read_text().splitlines()]
-            for name in ("sub", "grouped")}
-    first = {name: sorted((r["env"], r["episode_return"]) for r in rs if r["timesteps"] <= 24)
-             for name, rs in rows.items()}
+    first = _first_rollout(tmp_path, ("sub", "grouped"), 24)
     assert [e for e, _ in first["grouped"]] == [e for e, _ in first["sub"]] == [0, 1, 2]
     for (_, a), (_, b) in zip(first["grouped"], first["sub"]):
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)

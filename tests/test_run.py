@@ -428,21 +428,26 @@ def test_a_collect_stage_with_a_policy_input_must_explore(edit, expected):
         spec_from_dict(spec, path="t.yaml")
 
 
+def _run_in_story(story, extra_stages: list[dict]) -> dict:
+    """The story's spec plus `extra_stages`, run in its work directory (its earlier stages are skipped)."""
+    spec = json.loads(json.dumps(TINY))
+    spec["stages"] += json.loads(json.dumps(extra_stages))
+    mp = pytest.MonkeyPatch()
+    mp.setenv("VT_HOME", str(story.workdir.parent.parent / "home"))
+    mp.chdir(story.workdir.parent.parent)
+    try:
+        return run_pipeline(spec_from_dict(spec, path="tiny.yaml"), progress=False, echo=lambda *_: None)
+    finally:
+        mp.undo()
+
+
 def test_an_on_policy_round_collects_with_the_policy_merges_and_probes_on_its_states(story):
     """collect with a policy input records that policy's weights; merge appends its episodes to the pushed
     dataset's; the probe with a policy input drives its episodes with it."""
     from vtdata.store import read_info
     from vtrl.policy import read_policy_metadata
 
-    spec = json.loads(json.dumps(TINY))
-    spec["stages"] += ON_POLICY
-    mp = pytest.MonkeyPatch()
-    mp.setenv("VT_HOME", str(story.workdir.parent.parent / "home"))
-    mp.chdir(story.workdir.parent.parent)
-    try:
-        result = run_pipeline(spec_from_dict(spec, path="tiny.yaml"), progress=False, echo=lambda *_: None)
-    finally:
-        mp.undo()
+    result = _run_in_story(story, ON_POLICY)
     assert {s["stage"] for s in result["stages"] if s["status"] == "ran"} == {"collect-on", "merge-on", "probe-on"}
     out = {name: runner.latest_manifest(story.workdir, name)["output"] for name in
            ("push", "collect-on", "merge-on", "probe-on", "train-policy")}
@@ -464,20 +469,12 @@ def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbation
     and the arm's headline stays the plain evaluation on its own peg."""
     from vtrl.experiments import compare
 
-    spec = json.loads(json.dumps(TINY))
-    spec["stages"] += [
+    result = _run_in_story(story, [
         {"name": "eval-round", "kind": "eval", "inputs": {"policy": "train-policy"},
          "config": {"episodes": 2, "pegs": ["round"], "cross_peg": True}},
         {"name": "eval-occluded", "kind": "eval", "inputs": {"policy": "train-policy"},
          "config": {"episodes": 2, "occlude": [2, 6]}},
-    ]
-    mp = pytest.MonkeyPatch()
-    mp.setenv("VT_HOME", str(story.workdir.parent.parent / "home"))
-    mp.chdir(story.workdir.parent.parent)
-    try:
-        result = run_pipeline(spec_from_dict(spec, path="tiny.yaml"), progress=False, echo=lambda *_: None)
-    finally:
-        mp.undo()
+    ])
     ran = {s["stage"] for s in result["stages"] if s["status"] == "ran"}
     assert ran == {"eval-round", "eval-occluded"}
     out = tmp_path / "cmp"

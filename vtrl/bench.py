@@ -39,6 +39,17 @@ def _time_bare(venv, actions: np.ndarray, steps: int) -> float:
     return done / (time.perf_counter() - started)
 
 
+def _batched_ms(features, observations: list, chunk: int) -> float:
+    """ms per observation of the encoder on batches of `chunk` real observations (after 3 warm-up batches)."""
+    groups = [[observations[(i + j) % len(observations)] for j in range(chunk)] for i in range(16)]
+    for g in groups[:3]:
+        features.batch(g)
+    started = time.perf_counter()
+    for g in groups:
+        features.batch(g)
+    return 1e3 * (time.perf_counter() - started) / (len(groups) * chunk)
+
+
 def _bare_venv(options: dict, envs: int, vec_env: str):
     """`envs` bare cells (dict observations, images rendered) in the VecEnv kind `vec_env`."""
     import functools
@@ -118,13 +129,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     batched_ms = None
     chunk = -(-envs // 2)  # EncodedDummyVecEnv encodes the envs in two halves
     if isinstance(features, EncoderFeatures) and chunk > 1 and vec_env == "dummy":
-        groups = [[observations[(i + j) % len(observations)] for j in range(chunk)] for i in range(16)]
-        for g in groups[:3]:
-            features.batch(g)
-        started = time.perf_counter()
-        for g in groups:
-            features.batch(g)
-        batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * chunk)
+        batched_ms = _batched_ms(features, observations, chunk)
 
     flops = fast_ms = matmul = None
     if isinstance(features, EncoderFeatures):  # the encoder's FLOPs per observation and this core's dense rate
@@ -144,13 +149,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         from .vec_grouped import usable_cores
 
         chunk = -(-envs // min(envs, usable_cores()))  # a worker's batch
-        groups = [[observations[(i + j) % len(observations)] for j in range(chunk)] for i in range(16)]
-        for g in groups[:3]:
-            features.batch(g)
-        started = time.perf_counter()
-        for g in groups:
-            features.batch(g)
-        batched_ms = 1e3 * (time.perf_counter() - started) / (len(groups) * chunk)
+        batched_ms = _batched_ms(features, observations, chunk)
     probe.close()
 
     bare = _bare_venv(options, envs, vec_env)
