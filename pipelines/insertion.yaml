@@ -240,6 +240,18 @@ stages:
   - {name: eval-hole-dagger1-shape100-s0, kind: eval, inputs: {policy: pol-hole-dagger1-shape100-s0}, config: *eval,
      runtime: *workers}
 
+  # --- the hole estimate remembered over the episode (--hole-memory): on the states the policy with the estimate
+  # visits (pressing on the box top, the arm over the box) the per-frame estimate is worst; a world-frame mean
+  # over the frames without F/T contact keeps what the clear views said. One change from pol-hole-est-shape100-s0.
+  - {name: probe-hole-est-onpolicy, kind: probe, inputs: {model: repr-hole, policy: pol-hole-est-shape100-s0},
+     config: *probe_on}
+  - {name: pol-hole-mem-shape100-s0, kind: train-policy, inputs: {model: repr-hole},
+     config: {<<: *policy, shaping: 100.0, with_hole_estimate: true, hole_memory: true}}
+  - {name: eval-hole-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-mem-shape100-s0}, config: *eval,
+     runtime: *workers}
+  - {name: probe-hole-mem-onpolicy, kind: probe, inputs: {model: repr-hole, policy: pol-hole-mem-shape100-s0},
+     config: *probe_on}
+
   # --- next (not run yet): the merged data trained twice as long (8 epochs: repr-hole-dagger1 spread repr-hole's
   # gradient steps over twice the frames and lost 0.6-3 mm on the probe's states), and round 2: the round-1
   # policy explores 400 more placements (episodes 800-1199), merged with round 1's 800

@@ -694,21 +694,31 @@ def test_with_proprio_puts_the_raw_proprioception_beside_z(encoder_dir, tmp_path
         train_policy(None, tmp_path / "q", _tiny(with_proprio=True), progress=False)
 
 
-def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(encoder_dir, tmp_path):
+@pytest.fixture(scope="module")
+def hole_encoder_dir(encoder_dir):
+    """An encoder with vt's hindsight hole head, trained on encoder_dir's dataset."""
+    from vtmodels.model import ModelConfig
+    from vtmodels.train import TrainConfig, train
+
+    enc = encoder_dir.parent / "enc-hole"
+    train(encoder_dir.parent / "ds", enc, TrainConfig(model=ModelConfig(z_dim=16, image_size=32, hole_weight=1.0),
+                                                       epochs=1, batch_size=8), progress=False)
+    return enc
+
+
+def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(encoder_dir, hole_encoder_dir,
+                                                                              tmp_path):
     """--with-hole-estimate: the features are z followed by the frozen hole head's output on that z (3 numbers),
     standardized together; the loaded policy rebuilds them; an encoder without a hole head is refused by name."""
     import torch
 
     from vtdata.cell.env import PegInsertionEnv
-    from vtmodels.model import ModelConfig
-    from vtmodels.train import FrozenEncoder, TrainConfig, train
+    from vtmodels.train import FrozenEncoder
     from vtrl.encoded_env import EncoderFeatures, EncoderMismatchError
 
     with pytest.raises(EncoderMismatchError, match="no hole head.*--hole-weight"):
         EncoderFeatures(encoder_dir, hole_estimate=True)
-    enc = tmp_path / "enc-hole"
-    train(encoder_dir.parent / "ds", enc, TrainConfig(model=ModelConfig(z_dim=16, image_size=32, hole_weight=1.0),
-                                                       epochs=1, batch_size=8), progress=False)
+    enc = hole_encoder_dir
     result = train_policy(enc, tmp_path / "p", _tiny(episodes=1, with_hole_estimate=True, eval_episodes=0),
                           progress=False)
     meta = read_policy_metadata(tmp_path / "p")
@@ -731,6 +741,127 @@ def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(en
         env.close()
     with pytest.raises(ValueError, match="with_hole_estimate"):
         train_policy(None, tmp_path / "q", _tiny(with_hole_estimate=True), progress=False)
+
+
+def test_hole_memory_averages_the_world_estimate_over_frames_without_contact():
+    """HoleMemory against a hand-computed episode: tip + offset averaged over the free frames so far, minus
+    the current tip; the frame's own offset before any free frame; start() forgets; a terminal frame is
+    scored on the ended episode's memory and leaves it alone; slots are independent."""
+    from vtrl.encoded_env import HoleMemory
+
+    m = HoleMemory()
+    m.start(0)
+    # frame 0 in contact, nothing remembered yet: its own offset
+    np.testing.assert_allclose(m.update(0, [0.5, 0.0, 0.2], [0.01, 0.02, -0.1], free=False), [0.01, 0.02, -0.1])
+    # frame 1 free: the hole at tip + offset = (0.52, 0.01, 0.1); relative to this tip: the offset itself
+    np.testing.assert_allclose(m.update(0, [0.5, 0.0, 0.2], [0.02, 0.01, -0.1], free=True), [0.02, 0.01, -0.1])
+    # frame 2 free, estimate (0.6 + 0.0, 0.0 + 0.03, 0.1): the mean (0.56, 0.02, 0.1) minus the tip (0.6, 0, 0.2)
+    np.testing.assert_allclose(m.update(0, [0.6, 0.0, 0.2], [0.0, 0.03, -0.1], free=True), [-0.04, 0.02, -0.1],
+                               atol=1e-12)
+    # frame 3 in contact with a wild estimate: ignored; the mean (0.56, 0.02, 0.1) minus the tip (0.55, 0.02, 0.12)
+    np.testing.assert_allclose(m.update(0, [0.55, 0.02, 0.12], [0.3, -0.3, 0.0], free=False), [0.01, 0.0, -0.02],
+                               atol=1e-12)
+    # another slot knows nothing of slot 0
+    np.testing.assert_allclose(m.update(1, [0.0, 0.0, 0.0], [0.1, 0.1, 0.1], free=False), [0.1, 0.1, 0.1])
+    m.start(0)  # slot 0's next episode; its last frame arrives after (a VecEnv's terminal observation)
+    np.testing.assert_allclose(m.update(0, [0.56, 0.02, 0.2], [0.0, 0.0, 0.0], free=False, ended=True),
+                               [0.0, 0.0, -0.1], atol=1e-12)
+    np.testing.assert_allclose(m.update(0, [0.56, 0.02, 0.2], [0.0, 0.0, 0.0], free=False, ended=True),
+                               [0.0, 0.0, -0.1], atol=1e-12)  # unchanged by the terminal frame
+    np.testing.assert_allclose(m.update(0, [0.4, 0.0, 0.2], [0.05, 0.0, 0.0], free=False), [0.05, 0.0, 0.0])
+
+
+def test_remembered_offsets_and_the_ft_contact_they_use():
+    """The probe's remembered estimate is HoleMemory over each episode in turn; the contact that gates it is
+    the labels' F/T detector on the frame's window (2 N to switch on)."""
+    from vtrl.encoded_env import ft_contact
+    from vtrl.probe import remembered_offsets
+
+    window = np.zeros((32, 6))
+    assert ft_contact(window) is False
+    window[20:, 2] = 5.0  # 5 N for the last 12 ms
+    assert ft_contact(window) is True
+    window[:, 2] = 1.5  # below the 2 N threshold throughout
+    assert ft_contact(window) is False
+    offset = np.array([[0.01, 0.0, 0.0], [0.03, 0.0, 0.0], [0.2, 0.2, 0.0], [0.0, 0.01, 0.0]])
+    tip = np.zeros((4, 3))
+    out = remembered_offsets(offset, tip, np.array([0, 0, 0, 1]), np.array([False, False, True, True]))
+    np.testing.assert_allclose(out, [[0.01, 0, 0], [0.02, 0, 0], [0.02, 0, 0], [0.0, 0.01, 0]], atol=1e-12)
+
+
+def test_hole_memory_features_follow_each_env_through_resets(hole_encoder_dir, tmp_path):
+    """--hole-memory end to end: the features' last 3 numbers are the remembered estimate (recomputed here from
+    the per-frame hole head, the tip and the F/T window), per env across an episode's end in the batched
+    VecEnv; a policy trains with it and loads with it; without --with-hole-estimate it is refused by name."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import EncoderFeatures, HoleMemory, ft_contact
+    from vtrl.vec_encoded import EncodedDummyVecEnv
+    from vtmodels.losses import TOUCH_SCALE_M
+
+    with pytest.raises(ValueError, match="hole_memory.*with_hole_estimate"):
+        EncoderFeatures(hole_encoder_dir, hole_memory=True)
+    with pytest.raises(ValueError, match="hole_memory.*with-hole-estimate"):
+        _tiny(hole_memory=True)
+    plain = EncoderFeatures(hole_encoder_dir, hole_estimate=True)
+    kept = EncoderFeatures(hole_encoder_dir, hole_estimate=True, hole_memory=True)
+
+    def expected(frames):  # frames of one env, in order, the first of each episode flagged
+        memory, out = HoleMemory(), []
+        for obs, start in frames:
+            if start:
+                memory.start(0)
+            offset = plain(obs)[-3:].astype(np.float64) * TOUCH_SCALE_M
+            free = not ft_contact(obs["ft"])
+            out.append(memory.update(0, obs["proprio"][:3], offset, free) / TOUCH_SCALE_M)
+        return np.asarray(out)
+
+    steps = 12  # episodes of 5 steps: two resets inside each env
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.01, 0.01, (steps, 2, 3)).astype(np.float32)
+    fns = [lambda: PegInsertionEnv(peg="square", image_size=32, max_steps=5) for _ in range(2)]
+    venv = EncodedDummyVecEnv(fns, kept)
+    seen, terminal = [], {}
+    try:
+        venv.seed(3)
+        z = venv.reset()
+        for t in range(steps):
+            seen.append(z[:, -3:].copy())
+            z, _r, dones, infos = venv.step(actions[t])
+            for i, info in enumerate(infos):
+                if "terminal_observation" in info:
+                    terminal[(t, i)] = info["terminal_observation"][-3:]
+    finally:
+        venv.close()
+    seen = np.asarray(seen)  # (steps, 2, 3), normalized only if the features are: here raw (no statistics)
+    for i in range(2):  # the same env, the same seeds and actions, one frame at a time
+        env = PegInsertionEnv(peg="square", image_size=32, max_steps=5)
+        frames, ends = [], {}
+        try:
+            obs, _ = env.reset(seed=3 + i)
+            start = True
+            for t in range(steps):
+                frames.append((obs, start))
+                obs, _r, term, trunc, _ = env.step(actions[t, i])
+                start = term or trunc
+                if start:
+                    ends[t] = len(frames)
+                    frames.append((obs, False))  # the terminal frame, scored on its own episode
+                    obs, _ = env.reset()
+        finally:
+            env.close()
+        want = expected(frames)
+        live = [k for k in range(len(frames)) if k not in ends.values()]
+        np.testing.assert_allclose(seen[:, i], want[live], rtol=1e-4, atol=1e-4)
+        assert set(t for t, j in terminal if j == i) == set(ends)
+        for t, k in ends.items():
+            np.testing.assert_allclose(terminal[(t, i)], want[k], rtol=1e-4, atol=1e-4)
+    assert not np.allclose(seen[1:, 0], seen[:-1, 0])  # the estimate moves with the tip
+    result = train_policy(hole_encoder_dir, tmp_path / "p",
+                          _tiny(episodes=2, envs=2, vec_env="dummy", with_hole_estimate=True, hole_memory=True,
+                                eval_episodes=1, eval_every=1), progress=False)
+    meta = read_policy_metadata(tmp_path / "p")
+    assert meta["policy_config"]["hole_memory"] is True and result["updates"] >= 1
+    assert load_policy(tmp_path / "p").features.hole_memory is True
 
 
 def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):

@@ -143,6 +143,62 @@ def read_normalization(directory) -> dict | None:
             **{k: v for k, v in d.items() if k not in ("mean", "std")}}
 
 
+class HoleMemory:
+    """Where the hole is, remembered over an episode: the encoder's per-frame hole estimate (the offset from
+    the tip to the hole's bottom) plus the tip's own position is an estimate of where the hole is in the
+    world, and the box does not move during an episode. The memory averages those world estimates over the
+    episode's frames so far in which the wrist F/T sensor detects no contact (the labels' detector on the
+    frame's window), and gives the policy that mean minus the tip's current position: an estimate that the
+    frames pressing on the box, in which the arm hides the box and the estimate is worst, do not move.
+    Before the first frame without contact it gives the frame's own estimate. All of it comes from the
+    robot's own sensors (camera, F/T, kinematics).
+
+    One memory per slot (a training env's index); :meth:`start` begins a slot's new episode. ``ended=True``
+    in :meth:`update`: the frame is the last of the slot's previous episode (a VecEnv's terminal
+    observation, encoded after the next episode began), scored on that episode's memory, which it leaves
+    unchanged.
+    """
+
+    def __init__(self):
+        self._sum: dict[int, np.ndarray] = {}
+        self._count: dict[int, int] = {}
+        self._ended: dict[int, tuple[np.ndarray, int]] = {}
+
+    def start(self, slot: int = 0) -> None:
+        self._ended[slot] = (self._sum.get(slot, np.zeros(3)), self._count.get(slot, 0))
+        self._sum[slot], self._count[slot] = np.zeros(3), 0
+
+    def clear(self) -> None:
+        self._sum.clear()
+        self._count.clear()
+        self._ended.clear()
+
+    def update(self, slot: int, tip, offset, free: bool, ended: bool = False) -> np.ndarray:
+        """The remembered offset (3,) from `tip` (m, world) to the hole for this frame; `offset` is the frame's
+        own estimate (m), `free` whether the F/T sensor detects no contact in it."""
+        tip = np.asarray(tip, np.float64)
+        offset = np.asarray(offset, np.float64)
+        if ended:
+            total, n = self._ended.get(slot, (np.zeros(3), 0))
+            total = total.copy()
+        else:
+            total, n = self._sum.setdefault(slot, np.zeros(3)), self._count.get(slot, 0)
+        if free:
+            total += tip + offset
+            n += 1
+        if not ended:
+            self._count[slot] = n
+        return total / n - tip if n else offset
+
+
+def ft_contact(ft_window) -> bool:
+    """Whether the labels' contact detector (vtdata.labels.contact, default thresholds) finds contact in one
+    frame's F/T window ((32, 6))."""
+    from vtdata.labels.contact import contact_from_ft
+
+    return bool(contact_from_ft(np.asarray(ft_window, np.float64)[None])[0])
+
+
 class EncoderFeatures:
     """The frozen encoder as a feature map: ``features(obs, info=None) -> z`` ((z_dim,) float32).
 
@@ -162,16 +218,26 @@ class EncoderFeatures:
     bottom is relative to the tip, in units of 5 cm), standardized with the rest. The head is part of the
     frozen representation and learned from the robot's own completed insertions only; the policy gets the
     estimate in the form the privileged state gives the truth, so a policy need not learn to decode z first.
+
+    `hole_memory` (with `hole_estimate`): those 3 numbers are the episode's remembered estimate instead of the
+    frame's (:class:`HoleMemory`). The features then keep state per env: :meth:`batch` takes each
+    observation's slot and whether it starts an episode, :meth:`reset_memory` forgets (one observation at a
+    time: call it at every reset).
     """
 
     kind = "encoder"
 
     def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
-                 hole_estimate: bool = False):
+                 hole_estimate: bool = False, hole_memory: bool = False):
         from vtmodels.train import FrozenEncoder
 
         self.proprio = bool(proprio)
         self.hole_estimate = bool(hole_estimate)
+        self.hole_memory = bool(hole_memory)
+        if self.hole_memory and not self.hole_estimate:
+            raise ValueError("hole_memory (--hole-memory) remembers the encoder's hole estimate: it needs "
+                             "with_hole_estimate (--with-hole-estimate) too")
+        self.memory = HoleMemory() if self.hole_memory else None
         if isinstance(encoder, (str, os.PathLike)):
             if normalization is None:
                 normalization = read_normalization(encoder)
@@ -212,8 +278,18 @@ class EncoderFeatures:
     def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
         return self.batch([obs])[0]
 
-    def batch(self, observations: list[dict]) -> np.ndarray:
-        """z of several observations, encoded as one batch: (len(observations), z_dim)."""
+    def reset_memory(self, slot: int | None = None) -> None:
+        """With hole_memory: `slot` (None: every slot) starts a new episode."""
+        if self.memory is not None:
+            if slot is None:
+                self.memory.clear()
+            else:
+                self.memory.start(slot)
+
+    def batch(self, observations: list[dict], slots=None, starts=None, ended: bool = False) -> np.ndarray:
+        """z of several observations, encoded as one batch: (len(observations), z_dim). With hole_memory:
+        `slots` are the observations' envs (default 0, 1, ...), `starts` whether each is an episode's first
+        (default none), `ended` that they are terminal observations (HoleMemory.update)."""
         import torch
 
         with torch.no_grad():
@@ -223,11 +299,29 @@ class EncoderFeatures:
         if self.proprio:
             z = np.concatenate([z, np.stack([np.asarray(o["proprio"], np.float32) for o in observations])], axis=1)
         if hole is not None:
-            z = np.concatenate([z, hole.detach().cpu().numpy().astype(np.float32, copy=False)], axis=1)
+            hole = hole.detach().cpu().numpy().astype(np.float32, copy=False)
+            if self.memory is not None:
+                hole = self._remembered(observations, hole, slots, starts, ended)
+            z = np.concatenate([z, hole], axis=1)
         if self.normalization is not None:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
+
+    def _remembered(self, observations, hole, slots, starts, ended) -> np.ndarray:
+        from vtmodels.losses import TOUCH_SCALE_M
+
+        slots = range(len(observations)) if slots is None else slots
+        starts = [False] * len(observations) if starts is None else starts
+        out = np.empty_like(hole)
+        for i, (obs, slot, start) in enumerate(zip(observations, slots, starts)):
+            if start and not ended:
+                self.memory.start(int(slot))
+            tip = np.asarray(obs["proprio"], np.float64)[:3]
+            free = not ft_contact(obs["ft"])
+            out[i] = self.memory.update(int(slot), tip, hole[i].astype(np.float64) * TOUCH_SCALE_M, free,
+                                        ended=ended) / TOUCH_SCALE_M
+        return out
 
     def describe(self) -> dict[str, Any]:
         out = {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.z_dim,
@@ -236,6 +330,8 @@ class EncoderFeatures:
             out["proprio"] = True
         if self.hole_estimate:
             out["hole_estimate"] = True
+        if self.hole_memory:
+            out["hole_memory"] = True
         return out
 
 
@@ -326,6 +422,10 @@ class EncodedObservation(gym.ObservationWrapper):
     def encoder(self):
         return self.features.encoder
 
+    def reset(self, *, seed=None, options=None):
+        self.features.reset_memory(0)  # with hole_memory: a new episode (this env is the features' slot 0)
+        return super().reset(seed=seed, options=options)
+
     def observation(self, observation):
         return self.features(observation)
 
@@ -351,11 +451,13 @@ class PrivilegedState(gym.Wrapper):
         return self.features(obs, info), reward, terminated, truncated, info
 
 
-def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False):
+def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
+                  hole_memory: bool = False):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
-    `proprio`, the encoder's hole estimate when `hole_estimate`), PrivilegedFeatures for None / "none"; an
-    existing feature map (including vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio) or
-    (directory, proprio, hole_estimate) tuple names them together (subprocess workers)."""
+    `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
+    `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
+    vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio[, hole_estimate[, hole_memory]]) tuple names
+    them together (subprocess workers)."""
     from .end_to_end import RawFeatures
 
     if encoder is None or (isinstance(encoder, str) and encoder == "none"):
@@ -365,7 +467,8 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
     if isinstance(encoder, tuple):
         encoder, proprio, *rest = encoder
         hole_estimate = bool(rest[0]) if rest else hole_estimate
-    return EncoderFeatures(encoder, device, proprio=proprio, hole_estimate=hole_estimate)
+        hole_memory = bool(rest[1]) if len(rest) > 1 else hole_memory
+    return EncoderFeatures(encoder, device, proprio=proprio, hole_estimate=hole_estimate, hole_memory=hole_memory)
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

@@ -141,6 +141,7 @@ def hole_estimates(manifests: dict[str, dict]) -> list[dict[str, Any]]:
         rows.append({"stage": m["stage"], "model_stage": (inputs.get("model") or {}).get("stage"),
                      "policy_stage": (inputs.get("policy") or {}).get("stage"), "episodes": result.get("episodes"),
                      "steps": result.get("steps"), "frames": result.get("frames"), "hole_head": head,
+                     "hole_memory": result.get("hole_memory"),
                      "mlp_xy_error_mm": (result.get("mlp") or {}).get("xy_error_mm"),
                      "xy_baseline_mm": (result.get("linear") or {}).get("xy_baseline_mm")})
     return rows
@@ -284,7 +285,7 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
 # Policy options that make an arm a different experiment (not another seed of the same one), with the value
 # that means "off": an arm's options are those of its policy config that differ from it.
 POLICY_OPTIONS_OFF = {"hole_noise_mm": 0.0, "box_range_mm": None, "shaping": 0.0, "with_proprio": False,
-                      "with_hole_estimate": False,
+                      "with_hole_estimate": False, "hole_memory": False,
                       "log_std_init": -0.5, "completion_credit": True, "privileged_without": []}
 SWEEP_KEYS = ("hole_noise_mm", "box_range_mm")
 
@@ -312,7 +313,7 @@ def _options_text(options: dict) -> str:
     if options.get("with_proprio"):
         parts.append("z + proprioception")
     if options.get("with_hole_estimate"):
-        parts.append("z + its hole estimate")
+        parts.append("z + its hole estimate" + (" remembered over the episode" if options.get("hole_memory") else ""))
     if "log_std_init" in options:
         parts.append(f"log std {options['log_std_init']:g}")
     if options.get("completion_credit") is False:
@@ -421,16 +422,21 @@ def render_markdown(data: dict[str, Any]) -> str:
                   "error against the truth over every frame, the frames within 20 mm of the hole and the frames in "
                   "contact, on the probe's random and heuristic episodes or on the states a trained policy visits "
                   "(the probe's episodes driven by that policy); the MLP probe fitted on the same frames, and "
-                  "predicting the mean, beside it.", "",
+                  "predicting the mean, beside it. Remembered: the same estimate averaged over the episode's "
+                  "frames without F/T contact so far, in the world frame (what a policy with --hole-memory "
+                  "sees; probes from before it have none).", "",
                   "| probe stage | representation stage | episodes driven by | episodes x steps | hole head: all / "
-                  "near the hole / in contact (mm) | MLP probe (mm) | the mean (mm) |",
-                  "|---|---|---|---|---|---|---|"]
+                  "near the hole / in contact (mm) | remembered: all / near / in contact (mm) | MLP probe (mm) | "
+                  "the mean (mm) |",
+                  "|---|---|---|---|---|---|---|---|"]
         for r in estimates:
-            h = r["hole_head"]
+            h, k = r["hole_head"], r.get("hole_memory")
+            kept = (f"{mm(k.get('xy_error_mm'))} / {mm(k.get('near_xy_error_mm'))} / "
+                    f"{mm(k.get('contact_xy_error_mm'))}") if k else "-"
             lines.append(f"| {r['stage']} | {r['model_stage'] or '-'} | "
                          f"{r['policy_stage'] or 'random and heuristic policies'} | {r['episodes']} x {r['steps']} | "
                          f"{mm(h.get('xy_error_mm'))} / {mm(h.get('near_xy_error_mm'))} / "
-                         f"{mm(h.get('contact_xy_error_mm'))} | {mm(r['mlp_xy_error_mm'])} | "
+                         f"{mm(h.get('contact_xy_error_mm'))} | {kept} | {mm(r['mlp_xy_error_mm'])} | "
                          f"{mm(r['xy_baseline_mm'])} |")
     for key, title in (("hole_noise_mm", "hole position error (mm, per axis)"),
                        ("box_range_mm", "box placement range (+- mm; 999: the default 120 x 240 mm)")):

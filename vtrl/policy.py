@@ -161,6 +161,7 @@ class PolicyConfig:
     box_range_mm: float | None = None  # box placements within +-this of the cell's range centre (None: the cell's)
     with_proprio: bool = False  # a frozen encoder: the policy sees z and the raw proprioception
     with_hole_estimate: bool = False  # a frozen encoder with a hole head: the policy also sees its hole estimate
+    hole_memory: bool = False  # with_hole_estimate: that estimate remembered over the episode (HoleMemory)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -194,6 +195,11 @@ class PolicyConfig:
             raise ValueError(f"with_proprio must be true or false, got {self.with_proprio!r}")
         if not isinstance(self.with_hole_estimate, bool):
             raise ValueError(f"with_hole_estimate must be true or false, got {self.with_hole_estimate!r}")
+        if not isinstance(self.hole_memory, bool):
+            raise ValueError(f"hole_memory must be true or false, got {self.hole_memory!r}")
+        if self.hole_memory and not self.with_hole_estimate:
+            raise ValueError("hole_memory (--hole-memory) remembers the encoder's hole estimate over the episode: "
+                             "it needs with_hole_estimate (--with-hole-estimate) too")
         if not isinstance(self.completion_credit, bool):
             raise ValueError(f"completion_credit must be true or false, got {self.completion_credit!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
@@ -258,6 +264,8 @@ class PolicyConfig:
             d.pop("with_proprio")
         if not d["with_hole_estimate"]:
             d.pop("with_hole_estimate")
+        if not d["hole_memory"]:
+            d.pop("hole_memory")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
@@ -414,14 +422,16 @@ def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[
 
     saved, features.normalization = features.normalization, None
     rng = np.random.default_rng([int(seed), 7919])
-    zs, episode = [], 0
+    zs, episode, start = [], 0, True
     try:
         obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
         for _ in range(steps):
-            zs.append(features(obs))
+            zs.append(features.batch([obs], [STATS_SLOT], [start])[0])
+            start = False
             obs, _r, terminated, truncated, _info = env.step(rng.uniform(-1.0, 1.0, 3) * env.config.max_displacement)
             if terminated or truncated:
                 episode += 1
+                start = True
                 obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
     finally:
         features.normalization = saved
@@ -603,7 +613,7 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
             return EncodedDummyVecEnv(fns, features)
         return DummyVecEnv(fns)
     spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
-        ((str(encoder_dir), config.with_proprio, config.with_hole_estimate) if encoder_dir is not None else None)
+        ((str(encoder_dir), config.with_proprio, config.with_hole_estimate, config.hole_memory) if encoder_dir is not None else None)
     if config.vec_env == "grouped":
         from .vec_grouped import GroupedSubprocVecEnv, usable_cores
 
@@ -623,6 +633,10 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
 
 
 # ------------------------------------------------------------------------------------------------ acting
+RUNNER_SLOT = -1  # the HoleMemory slot of a PolicyRunner (training envs use 0, 1, ...)
+STATS_SLOT = -2  # z_statistics'
+
+
 class PolicyRunner:
     """A trained policy with the interface of the scripted ones (vtdata.policies): ``reset(rng, info)``,
     ``act(obs, info) -> displacement in m``. Deterministic: the Gaussian's mean; else a draw from the
@@ -639,6 +653,8 @@ class PolicyRunner:
         self._rng = rng
         if getattr(self.features, "hole_noise_mm", 0):
             self.features.new_episode(rng)
+        if getattr(self.features, "hole_memory", False):  # its own slot: training envs may share the features
+            self.features.reset_memory(RUNNER_SLOT)
 
     def action(self, x: np.ndarray) -> np.ndarray:
         """The policy's action in [-1, 1]^3 for the feature vector x."""
@@ -659,6 +675,8 @@ class PolicyRunner:
         return np.clip(a, -1.0, 1.0)
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
+        if getattr(self.features, "hole_memory", False):
+            return self.action(self.features.batch([obs], [RUNNER_SLOT])[0]) * self.max_displacement
         return self.action(self.features(obs, info)) * self.max_displacement
 
 
@@ -708,7 +726,7 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
     policy.set_training_mode(False)
     if meta["encoder"]["kind"] == "encoder":
         features = EncoderFeatures(directory / ENCODER_DIR, device, proprio=config.with_proprio,
-                                   hole_estimate=config.with_hole_estimate)
+                                   hole_estimate=config.with_hole_estimate, hole_memory=config.hole_memory)
         copied = meta["files"].get(f"{ENCODER_DIR}/model.safetensors")
         if copied != meta["encoder"]["weights_sha256"]:
             raise RuntimeError(f"{directory}: the copied encoder's weights ({copied}) are not the ones the policy "
@@ -864,7 +882,8 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         identity = features.describe()
     else:
         identity = encoder_identity(enc_dir, enc_ref)
-        features = make_features(enc_dir, proprio=config.with_proprio, hole_estimate=config.with_hole_estimate)
+        features = make_features(enc_dir, proprio=config.with_proprio, hole_estimate=config.with_hole_estimate,
+                                 hole_memory=config.hole_memory)
     config = with_encoder_sensors(config, features)
     if stored is not None:
         diffs = config_differences(stored["policy_config"], config.to_dict())

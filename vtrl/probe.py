@@ -144,7 +144,8 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
                          cell_options: dict | None = None, progress: bool = False,
                          policy: str | Path | None = None) -> dict[str, np.ndarray]:
     """z (features(obs, info)), the tip in the hole frame (m), the episode id, the horizontal vector from the
-    tip to the hole's axis in the world (m), whether the tool touched the box, of every frame of `episodes`
+    tip to the hole's axis in the world (m), whether the tool touched the box (truth), the tip's position
+    (m, world, the proprioception) and whether the F/T detector finds contact, of every frame of `episodes`
     fresh episodes (see the module docstring). `policy`: a trained policy's directory drives every episode
     (deterministic) instead of the random and heuristic policies - the states that policy visits."""
     from tqdm import tqdm
@@ -155,7 +156,8 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
 
     options = {"peg": peg, "max_steps": steps, **(cell_options or {})}
     env = PegInsertionEnv(**options)
-    zs, targets, ids, to_hole, contact = [], [], [], [], []
+    zs, targets, ids, to_hole, contact, tips, ft_contact = [], [], [], [], [], [], []
+    from .encoded_env import ft_contact as detect
     if policy is not None:
         from .policy import make_policy_runner
     try:
@@ -176,12 +178,15 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
                 ids.append(k)
                 to_hole.append(np.asarray(info["hole_pos"], np.float64)[:2] - np.asarray(obs["proprio"], np.float64)[:2])
                 contact.append(bool(info.get("contact", False)))
+                tips.append(np.asarray(obs["proprio"], np.float64)[:3])
+                ft_contact.append(detect(obs["ft"]))
                 obs, _r, terminated, truncated, info = env.step(driver.act(obs, info))
                 done = terminated or truncated
     finally:
         env.close()
     return {"z": np.asarray(zs), "target": np.asarray(targets), "episode": np.asarray(ids),
-            "to_hole_xy": np.asarray(to_hole).reshape(-1, 2), "contact": np.asarray(contact, bool)}
+            "to_hole_xy": np.asarray(to_hole).reshape(-1, 2), "contact": np.asarray(contact, bool),
+            "tip": np.asarray(tips).reshape(-1, 3), "ft_contact": np.asarray(ft_contact, bool)}
 
 
 def hole_head_scores(pred_xy: np.ndarray, truth_xy: np.ndarray, target: np.ndarray,
@@ -201,6 +206,22 @@ def hole_head_scores(pred_xy: np.ndarray, truth_xy: np.ndarray, target: np.ndarr
     return {"frames": int(len(err)), "xy_error_mm": mean(np.ones(len(err), bool)),
             "near_frames": int(near.sum()), "near_xy_error_mm": mean(near),
             "contact_frames": int(contact.sum()), "contact_xy_error_mm": mean(contact)}
+
+
+def remembered_offsets(offset: np.ndarray, tip: np.ndarray, episode: np.ndarray,
+                       ft_contact: np.ndarray) -> np.ndarray:
+    """The hole estimate remembered over each episode (vtrl.encoded_env.HoleMemory, as a policy with
+    hole_memory sees it) for frames in order: `offset` (N, 3) the frame's own estimate (m), `tip` (N, 3) the
+    tip (m, world), `episode` (N,) each frame's episode (an episode's frames contiguous), `ft_contact` (N,)."""
+    from .encoded_env import HoleMemory
+
+    memory, out, last = HoleMemory(), np.empty((len(offset), 3)), None
+    for i in range(len(offset)):
+        if episode[i] != last:
+            memory.start(0)
+            last = episode[i]
+        out[i] = memory.update(0, tip[i], offset[i], not ft_contact[i])
+    return out
 
 
 def probe_encoder(encoder_dir: str | Path, *, episodes: int = 300, steps: int = 40, seed: int = 99,
@@ -231,6 +252,8 @@ def probe_encoder(encoder_dir: str | Path, *, episodes: int = 300, steps: int = 
         with torch.no_grad():
             pred = head(torch.as_tensor(data["z"], dtype=torch.float32)).numpy().astype(np.float64) * TOUCH_SCALE_M
         result["hole_head"] = hole_head_scores(pred[:, :2], data["to_hole_xy"], data["target"], data["contact"])
+        kept = remembered_offsets(pred, data["tip"], data["episode"], data["ft_contact"])
+        result["hole_memory"] = hole_head_scores(kept[:, :2], data["to_hole_xy"], data["target"], data["contact"])
     result.update(peg=peg, seed=seed, steps=steps, z_dim=int(features.dim), modalities=list(features.modalities))
     if policy is not None:
         result["policy"] = str(policy)
@@ -256,4 +279,8 @@ def format_probe(result: dict[str, Any]) -> str:
         lines.append(f"  the encoder's hole head (no fit): horizontal {mm(h['xy_error_mm'])}, near the hole "
                      f"{mm(h['near_xy_error_mm'])} ({h['near_frames']} frames), in contact "
                      f"{mm(h['contact_xy_error_mm'])} ({h['contact_frames']} frames)")
+    h = result.get("hole_memory")
+    if h:
+        lines.append(f"  remembered over the episode (--hole-memory): horizontal {mm(h['xy_error_mm'])}, near the "
+                     f"hole {mm(h['near_xy_error_mm'])}, in contact {mm(h['contact_xy_error_mm'])}")
     return "\n".join(lines)

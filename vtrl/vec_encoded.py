@@ -43,8 +43,9 @@ class EncodedDummyVecEnv(DummyVecEnv):
         self.observation_space = features.space
         self.chunk = -(-self.num_envs // 2)  # envs in the batch encoded while the others step
         self._encoder = ThreadPoolExecutor(max_workers=1, thread_name_prefix="vt-encode")
-        self._waiting: list = []  # (env index, observation) not yet submitted
+        self._waiting: list = []  # (env index, observation, whether it starts an episode) not yet submitted
         self._jobs: list = []  # (env indices, future of their z)
+        self._resetting = False
 
     @property
     def encoder(self):
@@ -52,31 +53,40 @@ class EncodedDummyVecEnv(DummyVecEnv):
 
     def _submit(self) -> None:
         if self._waiting:
-            index, observations = zip(*self._waiting)
-            self._jobs.append((index, self._encoder.submit(self.features.batch, list(observations))))
+            index, observations, starts = zip(*self._waiting)
+            self._jobs.append((index, self._encoder.submit(self.features.batch, list(observations), index, starts)))
             self._waiting = []
 
     def _save_obs(self, env_idx: int, obs) -> None:  # called by DummyVecEnv's step_wait / reset, env by env
-        self._waiting.append((env_idx, obs))
+        # an episode starts at a reset, and after a step that ended one (DummyVecEnv resets that env at once)
+        self._waiting.append((env_idx, obs, self._resetting or bool(self.buf_dones[env_idx])))
         if len(self._waiting) >= self.chunk and env_idx < self.num_envs - 1:
             self._submit()
 
     def _obs_from_buf(self) -> np.ndarray:
         z = np.empty((self.num_envs, self.features.dim), np.float32)
         if self._waiting:  # the last envs' observations: nothing left to overlap with, encode them here
-            index, observations = zip(*self._waiting)
-            z[list(index)] = self.features.batch(list(observations))
+            index, observations, starts = zip(*self._waiting)
+            z[list(index)] = self.features.batch(list(observations), index, starts)
             self._waiting = []
         for index, job in self._jobs:
             z[list(index)] = job.result()
         self._jobs = []
         return z
 
+    def reset(self):
+        self._resetting = True
+        try:
+            return super().reset()
+        finally:
+            self._resetting = False
+
     def step_wait(self):
         z, rewards, dones, infos = super().step_wait()
-        for info in infos:
-            if "terminal_observation" in info:
-                info["terminal_observation"] = self.features(info["terminal_observation"])
+        for i, info in enumerate(infos):
+            if "terminal_observation" in info:  # its episode's last frame (the env has begun the next)
+                info["terminal_observation"] = self.features.batch([info["terminal_observation"]], [i],
+                                                                   ended=True)[0]
         return z, rewards, dones, infos
 
     def close(self) -> None:

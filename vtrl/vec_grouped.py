@@ -52,27 +52,27 @@ def _worker(remote, parent_remote, parent_pid: int, fns_wrapper, spec, threads: 
     torch.set_num_threads(threads)
     venv = features = None
 
-    def encode(obs) -> Any:
+    def encode(obs, slots=None, starts=None) -> Any:
         if features is None:
             return obs
         if isinstance(obs, dict):
             obs = [{k: v[i] for k, v in obs.items()} for i in range(venv.num_envs)]
-        return features.batch(list(obs))
+        return features.batch(list(obs), slots, starts)
 
     def answer(cmd: str, data) -> Any:
         if cmd == "step":
             obs, rewards, dones, infos = venv.step(data)
             ended = [i for i, info in enumerate(infos) if "terminal_observation" in info]
-            if ended and features is not None:
-                for i, z in zip(ended, encode([infos[i]["terminal_observation"] for i in ended])):
+            if ended and features is not None:  # each ended episode's last frame, before its env's next begins
+                for i, z in zip(ended, encode([infos[i]["terminal_observation"] for i in ended], ended)):
                     infos[i]["terminal_observation"] = z
-            return encode(obs), rewards, dones, infos, list(venv.reset_infos)
+            return encode(obs, None, [bool(d) for d in dones]), rewards, dones, infos, list(venv.reset_infos)
         if cmd == "reset":
             seeds, options = data
             venv._seeds = list(seeds)
             venv._options = list(options)
             obs = venv.reset()
-            return encode(obs), list(venv.reset_infos)
+            return encode(obs, None, [True] * venv.num_envs), list(venv.reset_infos)
         if cmd == "spaces":
             return venv.observation_space, venv.action_space, venv.num_envs
         if cmd == "get_attr":
@@ -118,7 +118,7 @@ def _worker(remote, parent_remote, parent_pid: int, fns_wrapper, spec, threads: 
 class GroupedSubprocVecEnv(VecEnv):
     """A VecEnv of ``len(env_fns)`` envs in `workers` spawned processes (the envs split into contiguous groups,
     the first groups one env larger when they do not divide evenly). `spec`: make_features' arguments for the
-    workers' encoder ((encoder_dir, proprio, hole_estimate)); None: the envs' own observations (the bare
+    workers' encoder ((encoder_dir, proprio, hole_estimate, hole_memory)); None: the envs' own observations (the bare
     cells, for the benchmark, or envs that make their features themselves). `observation_space`: what the
     workers return (the encoder's Box; None: the envs' own space)."""
 
