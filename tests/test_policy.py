@@ -187,20 +187,24 @@ def _failing_cell(rank: int):
     return _FailingCell(image_size=32, max_steps=50) if rank == 2 else PegInsertionEnv(image_size=32, max_steps=50)
 
 
-def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
+@pytest.mark.parametrize("memory", [False, True], ids=["z", "z-and-remembered-hole"])
+def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir, request, memory):
     """vec_env "grouped": 3 cells in 2 worker processes (a group of 2 encoded as one batch, and 1). Every z,
     terminal observation, reward and done equals what the same cells give in one process (EncodedDummyVecEnv,
-    the same seeds and actions) to float rounding; attributes and methods reach each env by its global index."""
+    the same seeds and actions) to float rounding; attributes and methods reach each env by its global index.
+    With --hole-memory too: each worker keeps its envs' memories through their resets as the one process does."""
     import functools
 
     from vtrl.encoded_env import EncoderFeatures
     from vtrl.vec_encoded import EncodedDummyVecEnv
     from vtrl.vec_grouped import GroupedSubprocVecEnv
 
-    features = EncoderFeatures(encoder_dir)
+    enc = request.getfixturevalue("hole_encoder_dir") if memory else encoder_dir
+    features = EncoderFeatures(enc, hole_estimate=memory, hole_memory=memory)
+    dim = 16 + (3 if memory else 0)
     # the envs end on different steps (2, 3, 3), so a worker encodes the terminal observations of some of its envs
     fns = [functools.partial(_small_cell, j, max_steps) for j, max_steps in enumerate((2, 3, 3))]
-    grouped = GroupedSubprocVecEnv(fns, workers=2, spec=(str(encoder_dir), False, False),
+    grouped = GroupedSubprocVecEnv(fns, workers=2, spec=(str(enc), False, memory, memory),
                                    observation_space=features.space)
     local = EncodedDummyVecEnv([f for f in fns], features)
     try:
@@ -208,7 +212,7 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
         for venv in (grouped, local):
             venv.seed(11)
         za, zb = grouped.reset(), local.reset()
-        assert za.shape == (3, 16) and za.dtype == np.float32
+        assert za.shape == (3, dim) and za.dtype == np.float32
         np.testing.assert_allclose(za, zb, rtol=1e-5, atol=1e-5)
         assert not np.allclose(za[0], za[2])
         actions = np.tile([[0.5, 0.0, -0.3]], (3, 1)) * np.arange(1, 4)[:, None]
@@ -222,7 +226,7 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir):
             for a, b in zip(ia, ib):
                 assert ("terminal_observation" in a) == ("terminal_observation" in b)
                 if "terminal_observation" in a:
-                    assert a["terminal_observation"].shape == (16,)
+                    assert a["terminal_observation"].shape == (dim,)
                     np.testing.assert_allclose(a["terminal_observation"], b["terminal_observation"], rtol=1e-5,
                                                atol=1e-5)
         assert ended == [[False, False, False], [True, False, False], [False, True, True]]
