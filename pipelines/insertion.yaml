@@ -252,6 +252,35 @@ stages:
   - {name: probe-hole-mem-onpolicy, kind: probe, inputs: {model: repr-hole, policy: pol-hole-mem-shape100-s0},
      config: *probe_on}
 
+  # --- more placements: a supervised locator from one reset frame (results/insertion/vision_precision.py) finds the
+  # hole to 7.9 mm from 400 placements and 5.0 mm from 1,000 at 64 px, so the data's 400 placements bound the head.
+  # 800 new placements (episodes 1200-1999 of seed 0: no other collection uses them; shorter random phases), merged
+  # with the first 400; 3 epochs, about repr-hole's gradient steps.
+  - name: collect-many
+    kind: collect
+    config: {policy: explore, pegs: [square], episodes: 800, seed: 0, first_episode: 1200, max_steps: 200,
+             settle_steps: 5, image_size: 64, explore_steps: [0, 30]}
+    runtime: {workers: 2}
+  - name: merge-many
+    kind: merge
+    inputs: {dataset: collect-v2, add: collect-many}
+    config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}
+  - {name: push-many, kind: push, inputs: {dataset: merge-many}}
+  - name: repr-hole-many
+    kind: train-repr
+    inputs: {dataset: push-many}
+    config:
+      <<: *repr
+      epochs: 3
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
+  - {name: probe-hole-many, kind: probe, inputs: {model: repr-hole-many}, config: *probe}
+  - {name: probe-hole-many-est-onpolicy, kind: probe, inputs: {model: repr-hole-many, policy: pol-hole-est-shape100-s0},
+     config: *probe_on}
+  - {name: pol-hole-many-mem-shape100-s0, kind: train-policy, inputs: {model: repr-hole-many},
+     config: {<<: *policy, shaping: 100.0, with_hole_estimate: true, hole_memory: true}}
+  - {name: eval-hole-many-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-many-mem-shape100-s0}, config: *eval,
+     runtime: *workers}
+
   # --- next (not run yet): the merged data trained twice as long (8 epochs: repr-hole-dagger1 spread repr-hole's
   # gradient steps over twice the frames and lost 0.6-3 mm on the probe's states), and round 2: the round-1
   # policy explores 400 more placements (episodes 800-1199), merged with round 1's 800
