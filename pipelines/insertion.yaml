@@ -252,6 +252,25 @@ stages:
   - {name: probe-hole-mem-onpolicy, kind: probe, inputs: {model: repr-hole, policy: pol-hole-mem-shape100-s0},
      config: *probe_on}
 
+  # --- the hole head in the world frame (model.hole_frame: world): the camera is fixed, so the images say where the
+  # box is; the head predicts that, and the tip's own position (proprioception) is subtracted. A supervised locator
+  # from the same reset frames: 5.0 mm in the world frame against 12.1 mm for the offset from the tip with the tip
+  # given (results/insertion/vision_precision.py). One change from repr-hole.
+  - name: repr-hole-world
+    kind: train-repr
+    inputs: {dataset: push}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0,
+              hole_frame: world}
+  - {name: probe-hole-world, kind: probe, inputs: {model: repr-hole-world}, config: *probe}
+  - {name: probe-hole-world-est-onpolicy, kind: probe, inputs: {model: repr-hole-world, policy: pol-hole-est-shape100-s0},
+     config: *probe_on}
+  - {name: pol-hole-world-mem-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world},
+     config: {<<: *policy, shaping: 100.0, with_hole_estimate: true, hole_memory: true}}
+  - {name: eval-hole-world-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-world-mem-shape100-s0}, config: *eval,
+     runtime: *workers}
+
   # --- more placements: a supervised locator from one reset frame (results/insertion/vision_precision.py) finds the
   # hole to 7.9 mm from 400 placements and 5.0 mm from 1,000 at 64 px, so the data's 400 placements bound the head.
   # 800 new placements (episodes 1200-1999 of seed 0: no other collection uses them; shorter random phases), merged

@@ -74,7 +74,8 @@ def cmd_train_repr(args) -> dict[str, Any]:
     image_size = args.image_size or dataset_image_size(args.dataset)
     model = ModelConfig(modalities=_modalities(args.modalities), fusion=args.fusion, z_dim=args.z_dim,
                         image_size=image_size, hole_weight=args.hole_weight, touch_weight=args.touch_weight,
-                        image_keypoints=args.image_keypoints, coord_channels=args.coord_channels)
+                        image_keypoints=args.image_keypoints, coord_channels=args.coord_channels,
+                        hole_frame=args.hole_frame)
     config = TrainConfig(model=model, epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          val_fraction=args.val_fraction, block_episodes=args.block_episodes,
                          num_workers=args.num_workers)
@@ -153,6 +154,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                    help="K spatial-softmax feature points in the RGB and depth encoders (0: the paper's encoder)")
     p.add_argument("--coord-channels", action="store_true",
                    help="two coordinate input channels for the RGB and depth encoders (CoordConv)")
+    p.add_argument("--hole-frame", choices=("tip", "world"), default="tip",
+                   help="with --hole-weight: the hole head predicts the offset from the tip (tip, default) or where "
+                        "the hole is in the world, the tip's own position then subtracted (world)")
     p.add_argument("--val-fraction", type=float, default=0.2, help="episodes held out (default: 0.2)")
     p.add_argument("--block-episodes", type=positive_int, default=16,
                    help="episodes shuffled together into batches (default: 16)")

@@ -119,6 +119,50 @@ def test_hole_loss_by_hand():
     assert terms["hole"].item() == pytest.approx(2.0 * 2.0 / 3.0)
 
 
+def test_a_world_frame_hole_head_subtracts_the_tips_own_position():
+    """hole_frame "world": the model's hole offset is the head's world position (about HOLE_WORLD_ORIGIN, in 5 cm
+    units) minus the tip from the proprioception. By hand: a head that says "the hole is at (0.60, 0.02, 0.01)"
+    gives the offset from each tip; the loss against the hindsight targets of a moving tip is then 0. The frame
+    is recorded only when it is not the default (old fingerprints stay); without the hole head it is refused."""
+    from vtmodels.losses import TOUCH_SCALE_M, compute_losses
+    from vtmodels.model import HOLE_WORLD_ORIGIN, ModelConfig, MultimodalModel
+    from vtmodels.train import model_config_from_dict, model_config_to_dict
+
+    config = ModelConfig(modalities=("ft", "proprio"), fusion="concat", z_dim=4, hole_weight=1.0, hole_frame="world")
+    model = MultimodalModel(config)
+    hole = np.array([0.60, 0.02, 0.01])
+    world = torch.as_tensor((hole - np.asarray(HOLE_WORLD_ORIGIN)) / TOUCH_SCALE_M, dtype=torch.float32)
+    last = model.hole_head.net[-1]
+    with torch.no_grad():  # a head that ignores z and always names that point
+        for p in model.hole_head.parameters():
+            p.zero_()
+        last.bias.copy_(world)
+    tips = torch.tensor([[0.50, 0.00, 0.20], [0.58, 0.03, 0.05], [0.60, 0.02, 0.01]])
+    proprio = torch.zeros(3, 13)
+    proprio[:, :3] = tips
+    offset = model.hole_offset(torch.randn(3, 4), proprio)
+    want = (torch.as_tensor(hole, dtype=torch.float32) - tips) / TOUCH_SCALE_M  # (0.1, 0.02, -0.19) / 0.05, ...
+    torch.testing.assert_close(offset, want, rtol=0, atol=1e-5)
+    torch.testing.assert_close(offset[0], torch.tensor([2.0, 0.4, -3.8]), rtol=0, atol=1e-5)
+    batch = {"ft": torch.zeros(3, 32, 6), "proprio": proprio, "action": torch.zeros(3, 3)}
+    out = model(batch)
+    targets = {"contact_next": torch.zeros(3), "ee_next": torch.zeros(3, 3), "has_hole": torch.ones(3),
+               "hole_offset": torch.as_tensor(hole, dtype=torch.float32) - tips}
+    assert compute_losses(out, targets, config)["hole"].item() == pytest.approx(0.0, abs=1e-9)
+    tip_frame = MultimodalModel(ModelConfig(modalities=("ft", "proprio"), fusion="concat", z_dim=4, hole_weight=1.0))
+    tip_frame.hole_head.load_state_dict(model.hole_head.state_dict())
+    torch.testing.assert_close(tip_frame.hole_offset(torch.randn(3, 4), proprio), world.expand(3, 3))  # no tip
+    assert model_config_to_dict(config)["hole_frame"] == "world"
+    assert "hole_frame" not in model_config_to_dict(tip_frame.config)
+    assert model_config_from_dict(model_config_to_dict(config)).hole_frame == "world"
+    with pytest.raises(ValueError, match="hole_frame.*hole_weight"):
+        ModelConfig(hole_frame="world")
+    with pytest.raises(ValueError, match="hole_frame must be one of tip, world"):
+        ModelConfig(hole_weight=1.0, hole_frame="camera")
+    with pytest.raises(ValueError, match="needs the tip's position"):
+        model.hole_offset(torch.randn(3, 4))
+
+
 # ------------------------------------------------------------------------------------------ the probe
 def test_probe_recovers_a_known_linear_answer_and_not_noise():
     from vtrl.probe import probe_features

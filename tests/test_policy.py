@@ -747,6 +747,38 @@ def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(en
         train_policy(None, tmp_path / "q", _tiny(with_hole_estimate=True), progress=False)
 
 
+def test_a_world_frame_encoder_gives_the_policy_its_offset_from_the_tip(encoder_dir, tmp_path):
+    """An encoder trained with hole_frame "world": the policy's hole estimate (and the probe's) is the head's world
+    position minus the observed tip, by hand from the frozen head."""
+    import torch
+
+    from vtdata.cell.env import PegInsertionEnv
+    from vtmodels.losses import TOUCH_SCALE_M
+    from vtmodels.model import HOLE_WORLD_ORIGIN, ModelConfig
+    from vtmodels.train import FrozenEncoder, TrainConfig, train
+    from vtrl.encoded_env import EncoderFeatures
+
+    enc = tmp_path / "enc-world"
+    train(encoder_dir.parent / "ds", enc, TrainConfig(model=ModelConfig(z_dim=16, image_size=32, hole_weight=1.0,
+                                                                        hole_frame="world"), epochs=1, batch_size=8),
+          progress=False)
+    frozen = FrozenEncoder(enc)
+    assert frozen.model.config.hole_frame == "world"
+    features = EncoderFeatures(enc, hole_estimate=True)
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        x = features(obs)
+        with torch.no_grad():
+            head = frozen.model.hole_head(torch.as_tensor(x[:16])[None])[0].numpy()
+        tip = obs["proprio"][:3].astype(np.float64)
+        want = head - (tip - np.asarray(HOLE_WORLD_ORIGIN)) / TOUCH_SCALE_M
+        np.testing.assert_allclose(x[16:], want, rtol=1e-5, atol=1e-5)
+        assert np.abs(x[16:] - head).max() > 0.1  # the tip is subtracted
+    finally:
+        env.close()
+
+
 def test_hole_memory_averages_the_world_estimate_over_frames_without_contact():
     """HoleMemory against a hand-computed episode: tip + offset averaged over the free frames so far, minus
     the current tip; the frame's own offset before any free frame; start() forgets; a terminal frame is

@@ -85,7 +85,13 @@ class ModelConfig:
     learned feature maps at 1/4 of the input resolution, appended to the pooled features before the output
     layer, so that where things are in the image reaches z explicitly (at 64 px the paper's encoder pools
     a 1 x 1 map). ``coord_channels`` (default false) adds two input channels holding each pixel's column
-    and row in [-1, 1] to the RGB and depth encoders (CoordConv).
+    and row in [-1, 1] to the RGB and depth encoders (CoordConv). ``hole_frame`` (with the hole head):
+    "tip" (default) - the head on z predicts the offset from the tip to the hole; "world" - it predicts
+    where the hole is in the world (the robot's base frame, about HOLE_WORLD_ORIGIN), and the model's
+    hole offset is that minus the tip's position from the proprioception (the robot's own kinematics,
+    exact). The camera is fixed in the world, so the images say where the box is directly; the offset
+    from a moving tip must also subtract the tip, and a supervised locator from the same images does
+    that 2.4x worse (results/insertion/vision_precision.py: 12.1 mm against 5.0). Same target and loss.
     """
 
     modalities: tuple[str, ...] = DEFAULT_MODALITIES
@@ -106,6 +112,7 @@ class ModelConfig:
     hole_weight: float = 0.0
     image_keypoints: int = 0
     coord_channels: bool = False
+    hole_frame: str = "tip"
 
     def __post_init__(self):
         mods = self.modalities
@@ -138,6 +145,11 @@ class ModelConfig:
                              f"got {k!r}")
         if not isinstance(self.coord_channels, bool):
             raise ValueError(f"coord_channels must be true or false, got {self.coord_channels!r}")
+        if self.hole_frame not in HOLE_FRAMES:
+            raise ValueError(f"hole_frame must be one of {', '.join(HOLE_FRAMES)}, got {self.hole_frame!r}")
+        if self.hole_frame != "tip" and not self.has_hole:
+            raise ValueError(f"hole_frame {self.hole_frame!r} is the hole head's frame (--hole-frame): it needs the "
+                             f"hole head, hole_weight > 0 (--hole-weight W)")
 
     @property
     def has_flow(self) -> bool:
@@ -162,6 +174,12 @@ class ModelConfig:
     @property
     def haptic_modalities(self) -> tuple[str, ...]:
         return tuple(m for m in self.modalities if m in HAPTIC)
+
+
+HOLE_FRAMES = ("tip", "world")
+# hole_frame "world": the head predicts the hole's bottom relative to this point (m, the robot's base frame: the
+# centre of the cell's box range at the hole floor's height), in units of TOUCH_SCALE_M
+HOLE_WORLD_ORIGIN = (0.56, 0.0, 0.01)
 
 
 def _build_encoder(name: str, config: ModelConfig) -> nn.Module:
@@ -263,6 +281,22 @@ class MultimodalModel(nn.Module):
         codes, _ = self._modality_codes(batch, self.config.modalities)
         return self._fuse(codes, sample)
 
+    def hole_offset(self, z: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
+        """The hole head's estimate (B, 3) of where the hole's bottom is relative to the tip, in units of
+        TOUCH_SCALE_M. hole_frame "world": the head's world position minus the tip (``proprio[:, :3]``, m)."""
+        if self.hole_head is None:
+            raise ValueError("this model has no hole head (hole_weight 0)")
+        out = self.hole_head(z)
+        if self.config.hole_frame == "world":
+            if proprio is None:
+                raise ValueError("a world-frame hole head (hole_frame 'world') needs the tip's position: pass the "
+                                 "proprioception")
+            from .losses import TOUCH_SCALE_M
+
+            origin = torch.as_tensor(HOLE_WORLD_ORIGIN, dtype=out.dtype, device=out.device)
+            out = out - (proprio[:, :3].to(out.dtype) - origin) / TOUCH_SCALE_M
+        return out
+
     def encode(self, batch: dict, sample: bool | None = None) -> torch.Tensor:
         """The representation z (B, z_dim); no action needed."""
         return self.encode_distribution(batch, sample)["z"]
@@ -291,7 +325,7 @@ class MultimodalModel(nn.Module):
         if self.touch_head is not None:
             out["touch_offset"] = self.touch_head(z)
         if self.hole_head is not None:
-            out["hole_offset"] = self.hole_head(z)
+            out["hole_offset"] = self.hole_offset(z, batch.get("proprio"))
         if self.flow_decoder is not None:
             out["flow"], out["flow_mask_logit"] = self.flow_decoder(feature, skips, tuple(batch["rgb"].shape[-2:]))
         if self.align_head is not None:

@@ -166,6 +166,8 @@ def model_config_to_dict(config: ModelConfig) -> dict[str, Any]:
         d.pop("image_keypoints")
     if not config.coord_channels:
         d.pop("coord_channels")
+    if config.hole_frame == "tip":
+        d.pop("hole_frame")
     return d
 
 

@@ -294,7 +294,10 @@ class EncoderFeatures:
 
         with torch.no_grad():
             zt = self.encoder(as_encoder_batches(observations, self.modalities))
-            hole = self.encoder.model.hole_head(zt) if self.hole_estimate else None
+            hole = None
+            if self.hole_estimate:  # the tip's own position, for a world-frame head
+                tips = torch.as_tensor(np.stack([np.asarray(o["proprio"], np.float32)[:3] for o in observations]))
+                hole = self.encoder.model.hole_offset(zt, tips)
         z = zt.detach().cpu().numpy().astype(np.float32, copy=False)
         if self.proprio:
             z = np.concatenate([z, np.stack([np.asarray(o["proprio"], np.float32) for o in observations])], axis=1)

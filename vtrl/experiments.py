@@ -91,6 +91,8 @@ def _describe_encoder(encoder: dict) -> str:
     extra = "".join(text for key, text in (("touch_weight", ", + touch target"), ("hole_weight", ", + hole target"),
                                            ("image_keypoints", ", + keypoints"), ("coord_channels", ", + coords"))
                     if float(cfg.get(key) or 0) > 0)
+    if cfg.get("hole_frame") == "world":
+        extra += " in the world frame"
     return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')}{extra})"
 
 

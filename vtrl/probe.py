@@ -245,12 +245,14 @@ def probe_encoder(encoder_dir: str | Path, *, episodes: int = 300, steps: int = 
                                 progress=progress, policy=policy)
     result = probe_features(data["z"], data["target"], data["episode"], fit_share=fit_share, ridge=ridge, seed=seed,
                             mlp=mlp)
-    head = getattr(features.encoder.model, "hole_head", None)
-    if head is not None:
+    model = features.encoder.model
+    if getattr(model, "hole_head", None) is not None:
         from vtmodels.losses import TOUCH_SCALE_M
 
         with torch.no_grad():
-            pred = head(torch.as_tensor(data["z"], dtype=torch.float32)).numpy().astype(np.float64) * TOUCH_SCALE_M
+            pred = model.hole_offset(torch.as_tensor(data["z"], dtype=torch.float32),
+                                     torch.as_tensor(data["tip"], dtype=torch.float32))
+        pred = pred.numpy().astype(np.float64) * TOUCH_SCALE_M
         result["hole_head"] = hole_head_scores(pred[:, :2], data["to_hole_xy"], data["target"], data["contact"])
         kept = remembered_offsets(pred, data["tip"], data["episode"], data["ft_contact"])
         result["hole_memory"] = hole_head_scores(kept[:, :2], data["to_hole_xy"], data["target"], data["contact"])
