@@ -255,10 +255,22 @@ stages:
   # --- the hole head in the world frame (model.hole_frame: world): the camera is fixed, so the images say where the
   # box is; the head predicts that, and the tip's own position (proprioception) is subtracted. A supervised locator
   # from the same reset frames: 5.0 mm in the world frame against 12.1 mm for the offset from the tip with the tip
-  # given (results/insertion/vision_precision.py). One change from repr-hole.
+  # given (results/insertion/vision_precision.py). The first 400 placements in the current layout (collect-v2:
+  # depth as an array; the first dataset's depth video is refused for training), labelled alike; repr-hole-v2 is
+  # repr-hole on them (the control), repr-hole-world the one change.
+  - {name: label-v2, kind: label, inputs: {dataset: collect-v2},
+     config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}}
+  - {name: push-v2, kind: push, inputs: {dataset: label-v2}}
+  - name: repr-hole-v2
+    kind: train-repr
+    inputs: {dataset: push-v2}
+    config:
+      <<: *repr
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0}
+  - {name: probe-hole-v2, kind: probe, inputs: {model: repr-hole-v2}, config: *probe}
   - name: repr-hole-world
     kind: train-repr
-    inputs: {dataset: push}
+    inputs: {dataset: push-v2}
     config:
       <<: *repr
       model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0,
