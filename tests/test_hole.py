@@ -126,7 +126,7 @@ def test_a_world_frame_hole_head_subtracts_the_tips_own_position():
     is recorded only when it is not the default (old fingerprints stay); without the hole head it is refused."""
     from vtmodels.losses import TOUCH_SCALE_M, compute_losses
     from vtmodels.model import HOLE_WORLD_ORIGIN, ModelConfig, MultimodalModel
-    from vtmodels.train import model_config_from_dict, model_config_to_dict
+    from vtmodels.train import model_config_from_dict, model_config_to_dict, normalize_batch
 
     config = ModelConfig(modalities=("ft", "proprio"), fusion="concat", z_dim=4, hole_weight=1.0, hole_frame="world")
     model = MultimodalModel(config)
@@ -144,7 +144,11 @@ def test_a_world_frame_hole_head_subtracts_the_tips_own_position():
     want = (torch.as_tensor(hole, dtype=torch.float32) - tips) / TOUCH_SCALE_M  # (0.1, 0.02, -0.19) / 0.05, ...
     torch.testing.assert_close(offset, want, rtol=0, atol=1e-5)
     torch.testing.assert_close(offset[0], torch.tensor([2.0, 0.4, -3.8]), rtol=0, atol=1e-5)
-    batch = {"ft": torch.zeros(3, 32, 6), "proprio": proprio, "action": torch.zeros(3, 3)}
+    # forward reads the raw tip that normalize_batch keeps beside the normalized proprio
+    stats = {"proprio": (torch.full((13,), 0.3), torch.full((13,), 0.1))}
+    batch = normalize_batch({"ft": torch.zeros(3, 32, 6), "proprio": proprio, "action": torch.zeros(3, 3)}, stats)
+    torch.testing.assert_close(batch["tip"], tips)
+    assert not torch.allclose(batch["proprio"][:, :3], tips)
     out = model(batch)
     targets = {"contact_next": torch.zeros(3), "ee_next": torch.zeros(3, 3), "has_hole": torch.ones(3),
                "hole_offset": torch.as_tensor(hole, dtype=torch.float32) - tips}

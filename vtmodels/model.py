@@ -283,14 +283,15 @@ class MultimodalModel(nn.Module):
 
     def hole_offset(self, z: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
         """The hole head's estimate (B, 3) of where the hole's bottom is relative to the tip, in units of
-        TOUCH_SCALE_M. hole_frame "world": the head's world position minus the tip (``proprio[:, :3]``, m)."""
+        TOUCH_SCALE_M. hole_frame "world": the head's world position minus the tip (``proprio[:, :3]``, m, raw:
+        not the normalized proprio the encoders see; forward takes it from ``batch["tip"]``)."""
         if self.hole_head is None:
             raise ValueError("this model has no hole head (hole_weight 0)")
         out = self.hole_head(z)
         if self.config.hole_frame == "world":
             if proprio is None:
-                raise ValueError("a world-frame hole head (hole_frame 'world') needs the tip's position: pass the "
-                                 "proprioception")
+                raise ValueError("a world-frame hole head (hole_frame 'world') needs the tip's position: pass the raw "
+                                 "proprioception (forward: batch['tip'], which vtmodels.train.normalize_batch adds)")
             from .losses import TOUCH_SCALE_M
 
             origin = torch.as_tensor(HOLE_WORLD_ORIGIN, dtype=out.dtype, device=out.device)
@@ -325,7 +326,7 @@ class MultimodalModel(nn.Module):
         if self.touch_head is not None:
             out["touch_offset"] = self.touch_head(z)
         if self.hole_head is not None:
-            out["hole_offset"] = self.hole_offset(z, batch.get("proprio"))
+            out["hole_offset"] = self.hole_offset(z, batch.get("tip"))  # the raw tip (normalize_batch keeps it)
         if self.flow_decoder is not None:
             out["flow"], out["flow_mask_logit"] = self.flow_decoder(feature, skips, tuple(batch["rgb"].shape[-2:]))
         if self.align_head is not None:

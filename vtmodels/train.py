@@ -318,8 +318,11 @@ def _stats_tensors(stats: dict) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
 
 
 def normalize_batch(batch: dict, stats: dict[str, tuple[torch.Tensor, torch.Tensor]]) -> dict:
-    """A shallow copy of `batch` with ft, ft_partner, proprio, proprio_partner, action and ee_next normalized."""
+    """A shallow copy of `batch` with ft, ft_partner, proprio, proprio_partner, action and ee_next normalized, and
+    ``tip``: the raw proprio's first 3 (the tip's position, m), which a world-frame hole head subtracts."""
     out = dict(batch)
+    if "proprio" in out and "tip" not in out:
+        out["tip"] = out["proprio"][..., :3]
     for key, (kind, components) in NORMALIZED_KEYS.items():
         if key in out and kind in stats:
             mean, std = stats[kind]
