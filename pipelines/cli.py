@@ -172,8 +172,12 @@ def cmd_eval(args) -> dict:
             probe.close()
         from vtrl.policy import make_policy_runner
 
-        make_policy = functools.partial(make_policy_runner, str(trained.directory), cross_peg=args.cross_peg)
+        make_policy = functools.partial(make_policy_runner, str(trained.directory), cross_peg=args.cross_peg,
+                                        deterministic=not args.stochastic)
     else:
+        if args.stochastic:
+            raise UsageError("--stochastic samples a trained policy's actions: give --policy a policy directory "
+                             "(vt train-policy --out)")
         make_policy = functools.partial(make_scripted, args.policy)
     label = args.policy if trained is None else f"{trained.directory} (trained on {trained.config.peg})"
 
@@ -209,6 +213,8 @@ def cmd_eval(args) -> dict:
         "overall": overall,
         "seconds": round(elapsed, 2),
     }
+    if args.stochastic:
+        result["stochastic"] = True
     if trained is not None:
         result["trained"] = {"peg": trained.config.peg, "image_size": trained.config.image_size,
                              "encoder": trained.meta["encoder"].get("source_path") or "privileged state",
@@ -442,6 +448,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--policy", type=policy_spec, default="heuristic", metavar="heuristic|random|DIR",
                     help="scripted policy, or a policy directory from `vt train-policy` (deterministic actions; "
                          "default: heuristic)")
+    ev.add_argument("--stochastic", action="store_true",
+                    help="a trained policy's actions drawn from its Gaussian (each episode's own generator, so a seed "
+                         "gives the same episodes) instead of its mean: how much its exploration noise completes")
     ev.add_argument("--peg", type=peg_list, default=None, help="peg shape, 'all', or a comma-separated list "
                     f"of: {', '.join(PEG_SHAPES)} (default: square; a trained policy: its own peg)")
     ev.add_argument("--episodes", type=positive_int, default=20, help="episodes per peg (default: 20)")

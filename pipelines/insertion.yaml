@@ -283,6 +283,17 @@ stages:
   - {name: eval-hole-world-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-world-mem-shape100-s0}, config: *eval,
      runtime: *workers}
 
+  # --- how much the exploration noise completes: the policies on z complete 12-37 % of their training episodes
+  # (stochastic actions) and 2-10 % deterministically; the same 50 placements with actions drawn (--stochastic)
+  - {name: eval-hole-est-shape100-s0-stochastic, kind: eval, inputs: {policy: pol-hole-est-shape100-s0},
+     config: {<<: *eval, stochastic: true}, runtime: *workers}
+  - {name: eval-hole-mem-shape100-s0-stochastic, kind: eval, inputs: {policy: pol-hole-mem-shape100-s0},
+     config: {<<: *eval, stochastic: true}, runtime: *workers}
+  - {name: eval-hole-world-mem-shape100-s0-stochastic, kind: eval, inputs: {policy: pol-hole-world-mem-shape100-s0},
+     config: {<<: *eval, stochastic: true}, runtime: *workers}
+  - {name: eval-priv-shape-s0-stochastic, kind: eval, inputs: {policy: pol-priv-shape-s0},
+     config: {<<: *eval, stochastic: true}, runtime: *workers}
+
   # --- more placements: a supervised locator from one reset frame (results/insertion/vision_precision.py) finds the
   # hole to 7.9 mm from 400 placements and 5.0 mm from 1,000 at 64 px, so the data's 400 placements bound the head.
   # 800 new placements (episodes 1200-1999 of seed 0: no other collection uses them; shorter random phases), merged

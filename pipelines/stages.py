@@ -946,11 +946,14 @@ class PolicyEvalConfig:
     push_step: int = -1  # with push_force_n: a sideways push on the arm at this step, as --push
     push_force_n: float = 0.0
     box_range_mm: float | None = None  # box placements as --box-range-mm (None: the policy's training range)
+    stochastic: bool = False  # actions drawn from the policy's Gaussian, as --stochastic
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         if d["box_range_mm"] is None:  # evaluations without the option keep their fingerprints
             d.pop("box_range_mm")
+        if not d["stochastic"]:
+            d.pop("stochastic")
         return d
 
     def __post_init__(self):
@@ -960,6 +963,8 @@ class PolicyEvalConfig:
                                                   and 0 <= self.box_range_mm <= 60):
             raise ValueError(f"box_range_mm must be a number in [0, 60] (mm) or null, got {self.box_range_mm!r}")
 
+        if not isinstance(self.stochastic, bool):
+            raise ValueError(f"stochastic must be true or false, got {self.stochastic!r}")
         if self.occlude and (len(self.occlude) != 2 or not 0 <= self.occlude[0] < self.occlude[1]):
             raise ValueError(f"occlude must be [START, END] steps with 0 <= START < END, got {list(self.occlude)!r}")
         if (self.push_step >= 0) != (self.push_force_n != 0.0):
@@ -1025,16 +1030,19 @@ class EvalPolicy(_NeedsModule):
             trained.check_cell(CellConfig(peg=peg, **options), cross_peg=ctx.config.cross_peg)
         bar = _bar(len(pegs) * ctx.config.episodes, ctx.name, ctx.progress)
         results = rollouts(functools.partial(make_cell, **options),
-                           functools.partial(make_policy_runner, str(directory), cross_peg=ctx.config.cross_peg),
+                           functools.partial(make_policy_runner, str(directory), cross_peg=ctx.config.cross_peg,
+                                             deterministic=not ctx.config.stochastic),
                            pegs, ctx.config.episodes, ctx.config.seed, workers=ctx.runtime.workers,
                            progress=lambda _r: bar.update())
         bar.close()
         by_peg = {peg: summarize(r for r in results if r.peg == peg) for peg in pegs}
         overall = summarize(results)
         out = ctx.out_dir / "eval.json"
-        out.write_text(json.dumps({"policy": str(directory), "seed": ctx.config.seed, "pegs": by_peg,
-                                   "overall": overall, "options": options, "episodes": as_dicts(results)},
-                                  indent=2, default=str) + "\n")
+        record = {"policy": str(directory), "seed": ctx.config.seed, "pegs": by_peg, "overall": overall,
+                  "options": options, "episodes": as_dicts(results)}
+        if ctx.config.stochastic:
+            record["stochastic"] = True
+        out.write_text(json.dumps(record, indent=2, default=str) + "\n")
         figures = {"episodes": overall["episodes"], "completion_rate": _num(overall["completion_rate"]),
                    "reward_percent": _num(overall["reward_percent_mean"], 1),
                    "outcomes": {k: overall[k] for k in ("completed", "inserted", "touched", "failed")}}

@@ -501,6 +501,37 @@ def test_eval_policy_dir_counts_add_up_and_records(trained, tmp_path, capsys):
     assert _last_json(capsys.readouterr().out)["pegs"] == result["pegs"]
 
 
+def test_eval_stochastic_draws_actions_from_each_episodes_generator(trained, capsys):
+    """--stochastic: the same seed gives the same episodes; its actions are not the deterministic ones; the result
+    says so; a scripted policy is refused by name."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtdata.seeding import episode_seeds
+    from vtrl.policy import make_policy_runner
+
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        acts = {}
+        for mode, deterministic in (("mean", True), ("draw", False), ("again", False)):
+            obs, info = env.reset(seed=episode_seeds(2, 0)[0])
+            runner = make_policy_runner(str(trained["out"]), env, deterministic=deterministic)
+            runner.reset(episode_seeds(2, 0)[1], info)
+            acts[mode] = [runner.act(obs, info) for _ in range(3)]
+        np.testing.assert_array_equal(acts["draw"], acts["again"])
+        assert not np.allclose(acts["draw"], acts["mean"])
+        assert not np.allclose(acts["draw"][0], acts["draw"][1])  # a fresh draw every step
+    finally:
+        env.close()
+    args = ["eval", "--policy", str(trained["out"]), "--episodes", "2", "--seed", "2", "--stochastic", "--json",
+            "--quiet"]
+    assert main(args) == 0
+    first = _last_json(capsys.readouterr().out)
+    assert first["stochastic"] is True
+    assert main(args) == 0
+    assert _last_json(capsys.readouterr().out)["pegs"] == first["pegs"]
+    assert main(["eval", "--stochastic", "--episodes", "1", "--json", "--quiet"]) == 2
+    assert "--stochastic samples a trained policy's actions" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize("extra, message", [
     (["--peg", "round"], "trained on the 'square' peg, the cell has 'round': evaluate with --peg square"),
     (["--image-size", "64"], "trained with 32 px images, the cell renders 64 px: use --image-size 32"),

@@ -217,8 +217,8 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
     return {"run_dir": str(run_dir), "run": run, "arms": arms, "hole_estimates": hole_estimates(manifests)}
 
 
-def _condition(options: dict) -> str:
-    parts = []
+def _condition(options: dict, stochastic: bool = False) -> str:
+    parts = ["stochastic actions"] if stochastic else []
     if options.get("occlude"):
         start, end = options["occlude"]
         parts.append(f"camera occluded, steps {start}-{end}")
@@ -234,7 +234,8 @@ def _evaluation(manifest: dict, trained_peg: str) -> dict[str, Any]:
     result = json.loads(Path(manifest["output"]["path"]).read_text(encoding="utf-8"))
     keys = ("episodes", "completion_rate", "reward_percent_mean", *OUTCOME_LABELS)
     return {"stage": manifest["stage"], "seed": result.get("seed"), "trained_peg": trained_peg,
-            "condition": _condition(result.get("options") or {}), "pegs": list(result["pegs"]),
+            "condition": _condition(result.get("options") or {}, bool(result.get("stochastic"))),
+            "pegs": list(result["pegs"]),
             "by_peg": {peg: {k: v[k] for k in keys} for peg, v in result["pegs"].items()},
             "overall": {k: result["overall"][k] for k in keys}}
 
