@@ -282,6 +282,11 @@ stages:
      config: {<<: *policy, shaping: 100.0, with_hole_estimate: true, hole_memory: true}}
   - {name: eval-hole-world-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-world-mem-shape100-s0}, config: *eval,
      runtime: *workers}
+  # the control for that policy: the tip-frame head on the same data (one change: the frame), the same policy
+  - {name: pol-hole-v2-mem-shape100-s0, kind: train-policy, inputs: {model: repr-hole-v2},
+     config: {<<: *policy, shaping: 100.0, with_hole_estimate: true, hole_memory: true}}
+  - {name: eval-hole-v2-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-v2-mem-shape100-s0}, config: *eval,
+     runtime: *workers}
 
   # --- how much the exploration noise completes: the policies on z complete 12-37 % of their training episodes
   # (stochastic actions) and 2-10 % deterministically; the same 50 placements with actions drawn (--stochastic)

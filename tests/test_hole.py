@@ -125,7 +125,7 @@ def test_a_world_frame_hole_head_subtracts_the_tips_own_position():
     gives the offset from each tip; the loss against the hindsight targets of a moving tip is then 0. The frame
     is recorded only when it is not the default (old fingerprints stay); without the hole head it is refused."""
     from vtmodels.losses import TOUCH_SCALE_M, compute_losses
-    from vtmodels.model import HOLE_WORLD_ORIGIN, ModelConfig, MultimodalModel
+    from vtmodels.model import HOLE_FRAMES, HOLE_WORLD_ORIGIN, ModelConfig, MultimodalModel
     from vtmodels.train import model_config_from_dict, model_config_to_dict, normalize_batch
 
     config = ModelConfig(modalities=("ft", "proprio"), fusion="concat", z_dim=4, hole_weight=1.0, hole_frame="world")
@@ -163,6 +163,16 @@ def test_a_world_frame_hole_head_subtracts_the_tips_own_position():
         ModelConfig(hole_frame="world")
     with pytest.raises(ValueError, match="hole_frame must be one of tip, world"):
         ModelConfig(hole_weight=1.0, hole_frame="camera")
+    # the CLI offers exactly the model's frames (it does not import the model at parse time)
+    from pipelines.cli import build_parser
+
+    import argparse
+
+    commands = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    train = next(a for a in commands.choices["train-repr"]._actions if a.dest == "hole_frame")
+    assert tuple(train.choices) == HOLE_FRAMES
+    # the origin is part of every world-frame checkpoint's meaning: changing it would move old models' estimates
+    assert HOLE_WORLD_ORIGIN == (0.56, 0.0, 0.01)
     with pytest.raises(ValueError, match="needs the tip's position"):
         model.hole_offset(torch.randn(3, 4))
 

@@ -528,6 +528,10 @@ def test_eval_stochastic_draws_actions_from_each_episodes_generator(trained, cap
     assert first["stochastic"] is True
     assert main(args) == 0
     assert _last_json(capsys.readouterr().out)["pegs"] == first["pegs"]
+    assert main(args[:-3] + ["--json", "--quiet"]) == 0  # the same episodes, the mean actions: --stochastic is used
+    mean = _last_json(capsys.readouterr().out)
+    assert not mean.get("stochastic")
+    assert mean["pegs"]["square"]["reward_percent_mean"] != first["pegs"]["square"]["reward_percent_mean"]
     assert main(["eval", "--stochastic", "--episodes", "1", "--json", "--quiet"]) == 2
     assert "--stochastic samples a trained policy's actions" in capsys.readouterr().err
 
@@ -856,6 +860,29 @@ def test_remembered_offsets_and_the_ft_contact_they_use():
     np.testing.assert_allclose(out, [[0.01, 0, 0], [0.02, 0, 0], [0.02, 0, 0], [0.0, 0.01, 0]], atol=1e-12)
 
 
+def test_ft_contacts_is_the_labels_detector_on_each_window_alone():
+    """The batched gate equals contact_from_ft on one-window episodes (forces around the 2 N threshold, spikes
+    the 4-sample filter smooths away), and differs from the labels' stream detector exactly where its
+    hysteresis carries a contact across windows (a press held at 1.5 N after a 5 N one)."""
+    from vtdata.labels.contact import contact_from_ft
+    from vtrl.encoded_env import ft_contacts
+
+    rng = np.random.default_rng(0)
+    windows = np.zeros((64, 32, 6))
+    windows[:, :, :3] = rng.uniform(-1.6, 1.6, (64, 32, 3))
+    windows[::3, 10, 2] = 12.0  # one 12 N sample: smoothed to 3 N plus the rest
+    windows[1::3, 10, 2] = 6.0  # smoothed to about 1.5 N plus the rest
+    want = np.array([contact_from_ft(w[None])[0] for w in windows])
+    assert 10 < want.sum() < 54  # both outcomes occur
+    np.testing.assert_array_equal(ft_contacts(windows), want)
+    held = np.zeros((2, 32, 6))
+    held[0, :, 2], held[1, :, 2] = 5.0, 1.5
+    assert contact_from_ft(held).tolist() == [True, True]  # the episode's stream: still on at 1.5 N
+    assert ft_contacts(held).tolist() == [True, False]  # each window alone: 1.5 N never switches on
+    with pytest.raises(ValueError, match=r"\(N, S, 6\)"):
+        ft_contacts(np.zeros((32, 6)))
+
+
 def test_hole_memory_features_follow_each_env_through_resets(hole_encoder_dir, tmp_path):
     """--hole-memory end to end: the features' last 3 numbers are the remembered estimate (recomputed here from
     the per-frame hole head, the tip and the F/T window), per env across an episode's end in the batched
@@ -923,6 +950,24 @@ def test_hole_memory_features_follow_each_env_through_resets(hole_encoder_dir, t
         for t, k in ends.items():
             np.testing.assert_allclose(terminal[(t, i)], want[k], rtol=1e-4, atol=1e-4)
     assert not np.allclose(seen[1:, 0], seen[:-1, 0])  # the estimate moves with the tip
+    # by hand, in a fresh slot: a free frame a, then a pressed frame b (5 N) whose own estimate is ignored
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=5)
+    try:
+        a, _ = env.reset(seed=11)
+        b, *_ = env.step(np.array([0.01, -0.01, 0.0], np.float32))
+    finally:
+        env.close()
+    b = {**b, "ft": np.zeros_like(b["ft"])}
+    b["ft"][20:, 2] = 5.0
+    a = {**a, "ft": np.zeros_like(a["ft"])}
+    off_a = plain.batch([a])[0, -3:].astype(np.float64)
+    got = kept.batch([a, b], [5, 5], [True, False])[:, -3:]
+    tip_a, tip_b = a["proprio"][:3].astype(np.float64), b["proprio"][:3].astype(np.float64)
+    np.testing.assert_allclose(got[0], off_a, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(got[1], (tip_a + off_a * TOUCH_SCALE_M - tip_b) / TOUCH_SCALE_M, rtol=1e-5, atol=1e-5)
+    assert np.abs(tip_a - tip_b).max() > 5e-3  # the tip moved: the memory keeps the world point, not the offset
+    with pytest.raises(ValueError, match="one memory per env.*batch"):
+        kept(a)
     result = train_policy(hole_encoder_dir, tmp_path / "p",
                           _tiny(episodes=2, envs=2, vec_env="dummy", with_hole_estimate=True, hole_memory=True,
                                 eval_episodes=1, eval_every=1), progress=False)

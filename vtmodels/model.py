@@ -178,7 +178,8 @@ class ModelConfig:
 
 HOLE_FRAMES = ("tip", "world")
 # hole_frame "world": the head predicts the hole's bottom relative to this point (m, the robot's base frame: the
-# centre of the cell's box range at the hole floor's height), in units of TOUCH_SCALE_M
+# centre of the cell's box range at the hole floor's height), in units of TOUCH_SCALE_M. Frozen: it is part of
+# every world-frame checkpoint's meaning (and not stored in them), so it must not follow the cell's defaults.
 HOLE_WORLD_ORIGIN = (0.56, 0.0, 0.01)
 
 
@@ -281,21 +282,23 @@ class MultimodalModel(nn.Module):
         codes, _ = self._modality_codes(batch, self.config.modalities)
         return self._fuse(codes, sample)
 
-    def hole_offset(self, z: torch.Tensor, proprio: torch.Tensor | None = None) -> torch.Tensor:
+    def hole_offset(self, z: torch.Tensor, tip: torch.Tensor | None = None) -> torch.Tensor:
         """The hole head's estimate (B, 3) of where the hole's bottom is relative to the tip, in units of
-        TOUCH_SCALE_M. hole_frame "world": the head's world position minus the tip (``proprio[:, :3]``, m, raw:
-        not the normalized proprio the encoders see; forward takes it from ``batch["tip"]``)."""
+        TOUCH_SCALE_M. hole_frame "world": the head's world position minus the tip (`tip`: (B, 3) or the
+        proprioception (B, 13), whose first 3 are the tip's position, m, raw: not the normalized proprio the
+        encoders see; forward takes it from ``batch["tip"]``)."""
         if self.hole_head is None:
-            raise ValueError("this model has no hole head (hole_weight 0)")
+            raise ValueError("this model has no hole head (hole_weight 0): train one with vt train-repr "
+                             "--hole-weight W, or leave the hole estimate (--with-hole-estimate) off")
         out = self.hole_head(z)
         if self.config.hole_frame == "world":
-            if proprio is None:
+            if tip is None:
                 raise ValueError("a world-frame hole head (hole_frame 'world') needs the tip's position: pass the raw "
                                  "proprioception (forward: batch['tip'], which vtmodels.train.normalize_batch adds)")
             from .losses import TOUCH_SCALE_M
 
             origin = torch.as_tensor(HOLE_WORLD_ORIGIN, dtype=out.dtype, device=out.device)
-            out = out - (proprio[:, :3].to(out.dtype) - origin) / TOUCH_SCALE_M
+            out = out - (tip[:, :3].to(device=out.device, dtype=out.dtype) - origin) / TOUCH_SCALE_M
         return out
 
     def encode(self, batch: dict, sample: bool | None = None) -> torch.Tensor:

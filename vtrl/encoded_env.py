@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
@@ -156,7 +156,8 @@ class HoleMemory:
     One memory per slot (a training env's index); :meth:`start` begins a slot's new episode. ``ended=True``
     in :meth:`update`: the frame is the last of the slot's previous episode (a VecEnv's terminal
     observation, encoded after the next episode began), scored on that episode's memory, which it leaves
-    unchanged.
+    unchanged. The vec envs pass each observation's slot and whether it starts an episode
+    (:meth:`EncoderFeatures.batch`).
     """
 
     def __init__(self):
@@ -168,11 +169,6 @@ class HoleMemory:
         self._ended[slot] = (self._sum.get(slot, np.zeros(3)), self._count.get(slot, 0))
         self._sum[slot], self._count[slot] = np.zeros(3), 0
 
-    def clear(self) -> None:
-        self._sum.clear()
-        self._count.clear()
-        self._ended.clear()
-
     def update(self, slot: int, tip, offset, free: bool, ended: bool = False) -> np.ndarray:
         """The remembered offset (3,) from `tip` (m, world) to the hole for this frame; `offset` is the frame's
         own estimate (m), `free` whether the F/T sensor detects no contact in it."""
@@ -182,7 +178,9 @@ class HoleMemory:
             total, n = self._ended.get(slot, (np.zeros(3), 0))
             total = total.copy()
         else:
-            total, n = self._sum.setdefault(slot, np.zeros(3)), self._count.get(slot, 0)
+            if slot not in self._sum:
+                self._sum[slot], self._count[slot] = np.zeros(3), 0
+            total, n = self._sum[slot], self._count[slot]
         if free:
             total += tip + offset
             n += 1
@@ -191,12 +189,31 @@ class HoleMemory:
         return total / n - tip if n else offset
 
 
-def ft_contact(ft_window) -> bool:
-    """Whether the labels' contact detector (vtdata.labels.contact, default thresholds) finds contact in one
-    frame's F/T window ((32, 6))."""
-    from vtdata.labels.contact import contact_from_ft
+def ft_contacts(ft_windows, params=None) -> np.ndarray:
+    """(N,) bool: whether the labels' contact thresholds (vtdata.labels.contact.ContactParams, default) find
+    contact in each of N frames' F/T windows ((N, S, 6)), each window on its own.
 
-    return bool(contact_from_ft(np.asarray(ft_window, np.float64)[None])[0])
+    This is contact_from_ft on a one-window episode: |F| smoothed by the causal moving average from zeros,
+    and a window in contact where the smoothed force exceeds on_force. It is not the labels' detector on the
+    episode: that one runs over the episode's windows as one stream, so its hysteresis keeps a contact on
+    while the force stays above off_force (1 N); here a press held between 1 and 2 N counts as free.
+    """
+    from vtdata.labels.contact import ContactParams
+
+    params = params or ContactParams()
+    ft = np.asarray(ft_windows, np.float64)
+    if ft.ndim != 3 or ft.shape[2] != 6:
+        raise ValueError(f"ft_windows must have shape (N, S, 6), got {ft.shape}")
+    mag = np.linalg.norm(ft[..., :3], axis=-1)
+    n, samples = params.filter_samples, mag.shape[1]
+    padded = np.pad(mag, ((0, 0), (n - 1, 0)))
+    smoothed = sum(padded[:, k:k + samples] for k in range(n)) / n
+    return smoothed.max(axis=1, initial=0.0) > params.on_force
+
+
+def ft_contact(ft_window) -> bool:
+    """Whether one frame's F/T window ((S, 6)) is in contact, as :func:`ft_contacts` decides."""
+    return bool(ft_contacts(np.asarray(ft_window)[None])[0])
 
 
 class EncoderFeatures:
@@ -221,8 +238,8 @@ class EncoderFeatures:
 
     `hole_memory` (with `hole_estimate`): those 3 numbers are the episode's remembered estimate instead of the
     frame's (:class:`HoleMemory`). The features then keep state per env: :meth:`batch` takes each
-    observation's slot and whether it starts an episode, :meth:`reset_memory` forgets (one observation at a
-    time: call it at every reset).
+    observation's slot and whether it starts an episode, :meth:`reset_memory` starts a slot's episode. Calling
+    the features on one observation (``features(obs)``) is refused then: it names no slot.
     """
 
     kind = "encoder"
@@ -271,20 +288,26 @@ class EncoderFeatures:
     def check(self, space: gym.spaces.Space, where: str = "the env") -> None:
         size = (self.encoder.metadata or {}).get("tactile_size")
         check_encoder_for_space(self.config, space, where, tuple(size) if size else None)
-        if self.proprio and (not isinstance(space, gym.spaces.Dict) or "proprio" not in space.spaces):
-            raise EncoderMismatchError(f"the policy's features take the raw proprioception beside z but {where} has "
-                                       f"no proprio observation")
+        needs = {"proprio": "the raw proprioception beside z (with_proprio, --with-proprio)"} if self.proprio else {}
+        if self.hole_estimate:  # the tip's position for the head, and the F/T window for the memory's contact gate
+            needs.setdefault("proprio", "the tip's position for the hole estimate (with_hole_estimate)")
+        if self.hole_memory:
+            needs["ft"] = "the F/T window for the hole memory's contact gate (hole_memory, --hole-memory)"
+        for key, what in needs.items():
+            if not isinstance(space, gym.spaces.Dict) or key not in space.spaces:
+                raise EncoderMismatchError(f"the policy's features take {what} but {where} has no {key} observation: "
+                                           f"use the cell's full observation, or leave the option off")
 
     def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
+        if self.memory is not None:
+            raise ValueError("features with hole_memory keep one memory per env: call batch(observations, slots, "
+                             "starts), which names each observation's env and episode start")
         return self.batch([obs])[0]
 
-    def reset_memory(self, slot: int | None = None) -> None:
-        """With hole_memory: `slot` (None: every slot) starts a new episode."""
+    def reset_memory(self, slot: int) -> None:
+        """With hole_memory: `slot` starts a new episode."""
         if self.memory is not None:
-            if slot is None:
-                self.memory.clear()
-            else:
-                self.memory.start(slot)
+            self.memory.start(slot)
 
     def batch(self, observations: list[dict], slots=None, starts=None, ended: bool = False) -> np.ndarray:
         """z of several observations, encoded as one batch: (len(observations), z_dim). With hole_memory:
@@ -292,38 +315,40 @@ class EncoderFeatures:
         (default none), `ended` that they are terminal observations (HoleMemory.update)."""
         import torch
 
+        proprio = np.stack([np.asarray(o["proprio"], np.float32) for o in observations]) \
+            if self.proprio or self.hole_estimate else None
         with torch.no_grad():
             zt = self.encoder(as_encoder_batches(observations, self.modalities))
             hole = None
             if self.hole_estimate:  # the tip's own position, for a world-frame head
-                tips = torch.as_tensor(np.stack([np.asarray(o["proprio"], np.float32)[:3] for o in observations]))
-                hole = self.encoder.model.hole_offset(zt, tips)
+                hole = self.encoder.model.hole_offset(zt, torch.from_numpy(proprio[:, :3]))
         z = zt.detach().cpu().numpy().astype(np.float32, copy=False)
         if self.proprio:
-            z = np.concatenate([z, np.stack([np.asarray(o["proprio"], np.float32) for o in observations])], axis=1)
+            z = np.concatenate([z, proprio], axis=1)
         if hole is not None:
             hole = hole.detach().cpu().numpy().astype(np.float32, copy=False)
             if self.memory is not None:
-                hole = self._remembered(observations, hole, slots, starts, ended)
+                hole = self._remembered(observations, proprio[:, :3], hole, slots, starts, ended)
             z = np.concatenate([z, hole], axis=1)
         if self.normalization is not None:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
 
-    def _remembered(self, observations, hole, slots, starts, ended) -> np.ndarray:
+    def _remembered(self, observations, tips, hole, slots, starts, ended) -> np.ndarray:
         from vtmodels.losses import TOUCH_SCALE_M
 
-        slots = range(len(observations)) if slots is None else slots
-        starts = [False] * len(observations) if starts is None else starts
+        n = len(observations)
+        slots = range(n) if slots is None else slots
+        starts = [False] * n if starts is None else starts
+        free = ~ft_contacts(np.stack([np.asarray(o["ft"]) for o in observations]))
+        offsets = hole.astype(np.float64) * TOUCH_SCALE_M
+        tips = tips.astype(np.float64)
         out = np.empty_like(hole)
-        for i, (obs, slot, start) in enumerate(zip(observations, slots, starts)):
+        for i, (slot, start) in enumerate(zip(slots, starts)):
             if start and not ended:
                 self.memory.start(int(slot))
-            tip = np.asarray(obs["proprio"], np.float64)[:3]
-            free = not ft_contact(obs["ft"])
-            out[i] = self.memory.update(int(slot), tip, hole[i].astype(np.float64) * TOUCH_SCALE_M, free,
-                                        ended=ended) / TOUCH_SCALE_M
+            out[i] = self.memory.update(int(slot), tips[i], offsets[i], bool(free[i]), ended=ended) / TOUCH_SCALE_M
         return out
 
     def describe(self) -> dict[str, Any]:
@@ -412,11 +437,13 @@ class EncodedObservation(gym.ObservationWrapper):
 
     `encoder`: a FrozenEncoder, a representation checkpoint directory or an :class:`EncoderFeatures`.
     Raises EncoderMismatchError at construction when the env lacks a modality of the encoder or renders
-    images of another size.
+    images of another size. `slot`: this env's memory in features with hole_memory (wrappers that share one
+    EncoderFeatures need distinct slots).
     """
 
-    def __init__(self, env: gym.Env, encoder, device: str = "cpu"):
+    def __init__(self, env: gym.Env, encoder, device: str = "cpu", slot: int = 0):
         super().__init__(env)
+        self.slot = int(slot)
         self.features = encoder if isinstance(encoder, EncoderFeatures) else EncoderFeatures(encoder, device)
         self.features.check(env.observation_space)
         self.observation_space = self.features.space
@@ -426,11 +453,11 @@ class EncodedObservation(gym.ObservationWrapper):
         return self.features.encoder
 
     def reset(self, *, seed=None, options=None):
-        self.features.reset_memory(0)  # with hole_memory: a new episode (this env is the features' slot 0)
+        self.features.reset_memory(self.slot)  # with hole_memory: a new episode in this env's memory
         return super().reset(seed=seed, options=options)
 
     def observation(self, observation):
-        return self.features(observation)
+        return self.features.batch([observation], [self.slot])[0]
 
 
 class PrivilegedState(gym.Wrapper):
@@ -454,13 +481,23 @@ class PrivilegedState(gym.Wrapper):
         return self.features(obs, info), reward, terminated, truncated, info
 
 
+class FeatureSpec(NamedTuple):
+    """What a subprocess worker needs to build the policy's EncoderFeatures itself (picklable): the encoder's
+    checkpoint directory and the feature options (EncoderFeatures' arguments of the same names)."""
+
+    encoder: str
+    proprio: bool = False
+    hole_estimate: bool = False
+    hole_memory: bool = False
+
+
 def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
                   hole_memory: bool = False):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
     `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
     `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
-    vtrl.end_to_end.RawFeatures) as it is. A (directory, proprio[, hole_estimate[, hole_memory]]) tuple names
-    them together (subprocess workers)."""
+    vtrl.end_to_end.RawFeatures) as it is. A :class:`FeatureSpec` (or a plain tuple in its order) names them
+    together (subprocess workers)."""
     from .end_to_end import RawFeatures
 
     if encoder is None or (isinstance(encoder, str) and encoder == "none"):
@@ -468,10 +505,10 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
     if isinstance(encoder, (EncoderFeatures, PrivilegedFeatures, RawFeatures)):
         return encoder
     if isinstance(encoder, tuple):
-        encoder, proprio, *rest = encoder
-        hole_estimate = bool(rest[0]) if rest else hole_estimate
-        hole_memory = bool(rest[1]) if len(rest) > 1 else hole_memory
-    return EncoderFeatures(encoder, device, proprio=proprio, hole_estimate=hole_estimate, hole_memory=hole_memory)
+        spec = FeatureSpec(*encoder)
+        encoder, proprio, hole_estimate, hole_memory = spec.encoder, spec.proprio, spec.hole_estimate, spec.hole_memory
+    return EncoderFeatures(encoder, device, proprio=bool(proprio), hole_estimate=bool(hole_estimate),
+                           hole_memory=bool(hole_memory))
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

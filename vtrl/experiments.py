@@ -88,11 +88,10 @@ def _describe_encoder(encoder: dict) -> str:
     if encoder.get("kind") == "end-to-end":
         return f"end-to-end ({'+'.join(encoder.get('modalities') or [])}, trained with the policy)"
     cfg = encoder.get("model_config") or {}
-    extra = "".join(text for key, text in (("touch_weight", ", + touch target"), ("hole_weight", ", + hole target"),
+    hole = ", + hole target" + (" in the world frame" if cfg.get("hole_frame") == "world" else "")
+    extra = "".join(text for key, text in (("touch_weight", ", + touch target"), ("hole_weight", hole),
                                            ("image_keypoints", ", + keypoints"), ("coord_channels", ", + coords"))
                     if float(cfg.get(key) or 0) > 0)
-    if cfg.get("hole_frame") == "world":
-        extra += " in the world frame"
     return f"{'+'.join(cfg.get('modalities') or [])} ({cfg.get('fusion')}, z {cfg.get('z_dim')}{extra})"
 
 

@@ -81,8 +81,8 @@ from vtdata.files import rng_state as _rng_state
 from vtdata.files import set_rng_state as _set_rng_state
 from vtdata.files import sha256 as _sha256
 
-from .encoded_env import (NORMALIZATION_FILE, VEC_ENVS, EncoderFeatures, PrivilegedFeatures, make_features,
-                          read_normalization, wrap_features)
+from .encoded_env import (NORMALIZATION_FILE, VEC_ENVS, EncoderFeatures, FeatureSpec, PrivilegedFeatures,
+                          make_features, read_normalization, wrap_features)
 
 FORMAT_VERSION = 1
 KIND = "policy"
@@ -243,6 +243,11 @@ class PolicyConfig:
     def cell_options(self) -> dict[str, Any]:
         return {"peg": self.peg, "image_size": self.image_size, "max_steps": self.max_steps,
                 "clearance_mm": self.clearance_mm, **self.sensor_options(), **self.placement_options()}
+
+    def feature_options(self) -> dict[str, bool]:
+        """The encoder feature options, as EncoderFeatures / make_features / FeatureSpec name them."""
+        return {"proprio": self.with_proprio, "hole_estimate": self.with_hole_estimate,
+                "hole_memory": self.hole_memory}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -612,8 +617,11 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
 
             return EncodedDummyVecEnv(fns, features)
         return DummyVecEnv(fns)
-    spec = features if isinstance(features, (RawFeatures, PrivilegedFeatures)) else \
-        ((str(encoder_dir), config.with_proprio, config.with_hole_estimate, config.hole_memory) if encoder_dir is not None else None)
+    spec = None
+    if isinstance(features, (RawFeatures, PrivilegedFeatures)):
+        spec = features
+    elif encoder_dir is not None:
+        spec = FeatureSpec(str(encoder_dir), **config.feature_options())
     if config.vec_env == "grouped":
         from .vec_grouped import GroupedSubprocVecEnv, usable_cores
 
@@ -725,8 +733,7 @@ def load_policy(directory: str | os.PathLike, device: str = "cpu") -> LoadedPoli
     policy = model.policy
     policy.set_training_mode(False)
     if meta["encoder"]["kind"] == "encoder":
-        features = EncoderFeatures(directory / ENCODER_DIR, device, proprio=config.with_proprio,
-                                   hole_estimate=config.with_hole_estimate, hole_memory=config.hole_memory)
+        features = EncoderFeatures(directory / ENCODER_DIR, device, **config.feature_options())
         copied = meta["files"].get(f"{ENCODER_DIR}/model.safetensors")
         if copied != meta["encoder"]["weights_sha256"]:
             raise RuntimeError(f"{directory}: the copied encoder's weights ({copied}) are not the ones the policy "
@@ -882,8 +889,7 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         identity = features.describe()
     else:
         identity = encoder_identity(enc_dir, enc_ref)
-        features = make_features(enc_dir, proprio=config.with_proprio, hole_estimate=config.with_hole_estimate,
-                                 hole_memory=config.hole_memory)
+        features = make_features(enc_dir, **config.feature_options())
     config = with_encoder_sensors(config, features)
     if stored is not None:
         diffs = config_differences(stored["policy_config"], config.to_dict())

@@ -156,8 +156,8 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
 
     options = {"peg": peg, "max_steps": steps, **(cell_options or {})}
     env = PegInsertionEnv(**options)
-    zs, targets, ids, to_hole, contact, tips, ft_contact = [], [], [], [], [], [], []
-    from .encoded_env import ft_contact as detect
+    zs, targets, ids, to_hole, contact, tips, detected = [], [], [], [], [], [], []
+    from .encoded_env import ft_contact
     if policy is not None:
         from .policy import make_policy_runner
     try:
@@ -179,14 +179,14 @@ def collect_probe_frames(features, *, episodes: int = 300, steps: int = 40, seed
                 to_hole.append(np.asarray(info["hole_pos"], np.float64)[:2] - np.asarray(obs["proprio"], np.float64)[:2])
                 contact.append(bool(info.get("contact", False)))
                 tips.append(np.asarray(obs["proprio"], np.float64)[:3])
-                ft_contact.append(detect(obs["ft"]))
+                detected.append(ft_contact(obs["ft"]))
                 obs, _r, terminated, truncated, info = env.step(driver.act(obs, info))
                 done = terminated or truncated
     finally:
         env.close()
     return {"z": np.asarray(zs), "target": np.asarray(targets), "episode": np.asarray(ids),
             "to_hole_xy": np.asarray(to_hole).reshape(-1, 2), "contact": np.asarray(contact, bool),
-            "tip": np.asarray(tips).reshape(-1, 3), "ft_contact": np.asarray(ft_contact, bool)}
+            "tip": np.asarray(tips).reshape(-1, 3), "ft_contact": np.asarray(detected, bool)}
 
 
 def hole_head_scores(pred_xy: np.ndarray, truth_xy: np.ndarray, target: np.ndarray,
