@@ -113,10 +113,14 @@ def test_stock_lerobot_train_trains_act_and_diffusion(policy, dataset, env, tmp_
     out = tmp_path / "train"
     args = [_console_script("lerobot-train"), f"--policy.type={policy}", "--dataset.repo_id=local/pegs",
             f"--dataset.root={dataset}", "--policy.push_to_hub=false",
-            # the budget of a test: two steps of two samples, in the main process
+            # the budget of a test: two steps of two samples, in the main process, with narrow networks (the
+            # defaults build 52M (ACT) and 263M (diffusion) parameters; what is tested is that the stock trainer
+            # reads vt's dataset, not its capacity)
             "--steps=2", "--batch_size=2", "--num_workers=0", f"--output_dir={out}"]
+    if policy == "act":
+        args += ["--policy.dim_model=64", "--policy.dim_feedforward=128", "--policy.n_encoder_layers=1"]
     if policy == "diffusion":
-        args.append("--save_checkpoint=false")  # 263M parameters: 3 GB of checkpoint to write for nothing
+        args += ["--policy.down_dims=[32,64,128]", "--policy.diffusion_step_embed_dim=32"]
     text = _run(args, env, tmp_path)
     assert "End of training" in text
     if policy == "act":

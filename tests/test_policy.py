@@ -29,7 +29,7 @@ def _last_json(out: str) -> dict:
 
 def _tiny(**kw) -> PolicyConfig:
     base = dict(peg="square", episodes=3, seed=0, max_steps=8, image_size=32, steps_per_update=16, batch_size=8,
-                eval_episodes=1, eval_every=2)
+                eval_episodes=1, eval_every=2, z_norm_steps=64)  # 64 random-action steps: about 0.3 s, not 5
     base.update(kw)
     return PolicyConfig(**base)
 
@@ -432,11 +432,19 @@ def test_resume_continues_and_refuses_other_settings(encoder_dir, tmp_path):
         load_policy(out)
 
 
-def test_two_envs_in_subprocesses(encoder_dir, tmp_path):
-    result = train_policy(encoder_dir, tmp_path / "p2", _tiny(envs=2, episodes=2, eval_episodes=0), progress=False)
-    meta = read_policy_metadata(tmp_path / "p2")
+@pytest.fixture(scope="module")
+def two_envs(encoder_dir, tmp_path_factory):
+    """A tiny run with two envs in subprocesses (the default VecEnv): its folder's parent, its config, its result."""
+    root = tmp_path_factory.mktemp("two-envs")
+    config = _tiny(envs=2, episodes=2, eval_episodes=0)
+    return root, config, train_policy(encoder_dir, root / "sub", config, progress=False)
+
+
+def test_two_envs_in_subprocesses(two_envs):
+    root, _, result = two_envs
+    meta = read_policy_metadata(root / "sub")
     assert result["episodes"] >= 2 and meta["progress"]["timesteps"] == 16 * result["updates"]
-    envs = {json.loads(x)["env"] for x in (tmp_path / "p2" / "episodes.jsonl").read_text().splitlines()}
+    envs = {json.loads(x)["env"] for x in (root / "sub" / "episodes.jsonl").read_text().splitlines()}
     assert envs == {0, 1}
 
 
@@ -448,35 +456,35 @@ def _first_rollout(root, names, steps: int) -> dict[str, list]:
             for name, rs in rows.items()}
 
 
-def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encoder_dir, tmp_path):
+def test_dummy_vec_env_batches_the_encoder_and_sees_what_subprocesses_see(encoder_dir, two_envs):
     """--vec-env dummy: both envs in this process, encoded as one batch. Its first rollout (same seeds, the
     same untrained policy) gives the episodes the subprocess workers give, each encoding on its own, to
     float rounding; how the envs ran is recorded only when not the default."""
-    config = _tiny(envs=2, episodes=2, eval_episodes=0)
-    train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
-    train_policy(encoder_dir, tmp_path / "dummy", dataclasses.replace(config, vec_env="dummy"), progress=False)
-    first = _first_rollout(tmp_path, ("sub", "dummy"), 16)
+    root, config, _ = two_envs
+    train_policy(encoder_dir, root / "dummy", dataclasses.replace(config, vec_env="dummy"), progress=False)
+    first = _first_rollout(root, ("sub", "dummy"), 16)
     assert [e for e, _ in first["dummy"]] == [e for e, _ in first["sub"]] == [0, 1]
     for (_, a), (_, b) in zip(first["dummy"], first["sub"]):
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
-    assert "vec_env" not in read_policy_metadata(tmp_path / "sub")["policy_config"]
-    assert read_policy_metadata(tmp_path / "dummy")["policy_config"]["vec_env"] == "dummy"
+    assert "vec_env" not in read_policy_metadata(root / "sub")["policy_config"]
+    assert read_policy_metadata(root / "dummy")["policy_config"]["vec_env"] == "dummy"
     with pytest.raises(ValueError, match="vec_env must be one of subproc, dummy, grouped"):
         _tiny(vec_env="threads")
 
 
 def test_grouped_vec_env_trains_and_sees_what_subprocesses_see(encoder_dir, tmp_path, monkeypatch):
     """--vec-env grouped with 3 envs: the first rollout's episodes (same seeds, the same untrained policy)
-    are the subprocess workers' to float rounding, and the run records how its envs ran."""
+    are the one-process VecEnv's to float rounding (which are the subprocess workers', the test above), and
+    the run records how its envs ran."""
     import vtrl.vec_grouped
 
     monkeypatch.setattr(vtrl.vec_grouped, "usable_cores", lambda: 2)  # 3 envs in 2 workers: a batch of 2 and 1
     config = _tiny(envs=3, episodes=3, eval_episodes=0, steps_per_update=24)
-    train_policy(encoder_dir, tmp_path / "sub", config, progress=False)
+    train_policy(encoder_dir, tmp_path / "dummy", dataclasses.replace(config, vec_env="dummy"), progress=False)
     train_policy(encoder_dir, tmp_path / "grouped", dataclasses.replace(config, vec_env="grouped"), progress=False)
-    first = _first_rollout(tmp_path, ("sub", "grouped"), 24)
-    assert [e for e, _ in first["grouped"]] == [e for e, _ in first["sub"]] == [0, 1, 2]
-    for (_, a), (_, b) in zip(first["grouped"], first["sub"]):
+    first = _first_rollout(tmp_path, ("dummy", "grouped"), 24)
+    assert [e for e, _ in first["grouped"]] == [e for e, _ in first["dummy"]] == [0, 1, 2]
+    for (_, a), (_, b) in zip(first["grouped"], first["dummy"]):
         assert a == pytest.approx(b, rel=1e-4, abs=1e-4)
     assert read_policy_metadata(tmp_path / "grouped")["policy_config"]["vec_env"] == "grouped"
 

@@ -32,7 +32,7 @@ TINY = {
                                           "model": {"image_size": 32, "z_dim": 16}}},
         {"name": "eval-repr", "config": {"batch_size": 16}},
         {"name": "train-policy", "config": {"peg": "square", "episodes": 2, "max_steps": 10, "steps_per_update": 16,
-                                            "batch_size": 8, "eval_episodes": 1}},
+                                            "batch_size": 8, "eval_episodes": 1, "z_norm_steps": 64}},
         {"name": "eval", "config": {"episodes": 2}},
     ],
 }

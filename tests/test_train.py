@@ -293,18 +293,19 @@ def test_resize_scales_flow_by_hand():
 
 
 def test_trainer_overfits_a_tiny_dataset(dataset, tmp_path):
-    """All 60 frames of the tiny dataset, no validation split: the training loss falls by 10x.
+    """All 60 frames of the tiny dataset, no validation split: the training loss falls by 5x in 20 epochs (to
+    0.15 of the first epoch's on this machine; 0.07 after 40).
 
     Alignment and KL are weighted 0 here: at 32 px a frame and its partner 2-10 steps away look the same,
     so the alignment task is not learnable at this size (it is at 128 px, see results/representation.md).
     """
     model = ModelConfig(z_dim=16, image_size=32, align_weight=0.0, misalign_weight=0.0, kl_weight=0.0)
-    config = TrainConfig(model=model, epochs=40, batch_size=10, lr=3e-3, val_fraction=0.0)
+    config = TrainConfig(model=model, epochs=20, batch_size=10, lr=3e-3, val_fraction=0.0)
     result = train(dataset, tmp_path / "run", config, progress=False)
     lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
     assert result["split"]["val"] == [] and "val_total" not in lines[-1]
     first, last = lines[0]["train_total"], lines[-1]["train_total"]
-    assert last < first / 10, [round(m["train_total"], 3) for m in lines]
+    assert last < first / 5, [round(m["train_total"], 3) for m in lines]
 
 
 # ---------------------------------------------------------------- evaluation, frozen encoder, bad input
