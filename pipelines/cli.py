@@ -474,7 +474,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="allow a trained policy on pegs other than the one it was trained on (transfer tests)")
     ev.set_defaults(func=cmd_eval)
 
-    from vtdata.collect import COLLECT_POLICIES
+    from vtdata.policies import COLLECT_POLICIES
 
     co = sub.add_parser("collect", parents=[common], help="roll out policies and write a labelled LeRobot dataset",
                         description="Roll out scripted policies in the cell and write a finalized LeRobot v3.0 "

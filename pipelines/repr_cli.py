@@ -45,7 +45,7 @@ example:
 
 
 def _modalities(text: str) -> tuple[str, ...]:
-    from vtmodels.model import MODALITIES
+    from vtmodels.names import MODALITIES
 
     parts = tuple(p.strip() for p in str(text).split(",") if p.strip())
     if not parts:
@@ -127,7 +127,7 @@ def cmd_eval_repr(args) -> dict[str, Any]:
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
     """Add the `train-repr` and `eval-repr` subcommands to the `vt` parser."""
-    from vtmodels.model import DEFAULT_MODALITIES, FUSIONS, MODALITIES
+    from vtmodels.names import DEFAULT_MODALITIES, FUSIONS, HOLE_FRAMES, MODALITIES
 
     p = subparsers.add_parser("train-repr", parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter,
                               description=TRAIN_DESCRIPTION, help="train the self-supervised multimodal representation")
@@ -154,7 +154,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                    help="K spatial-softmax feature points in the RGB and depth encoders (0: the paper's encoder)")
     p.add_argument("--coord-channels", action="store_true",
                    help="two coordinate input channels for the RGB and depth encoders (CoordConv)")
-    p.add_argument("--hole-frame", choices=("tip", "world"), default="tip",
+    p.add_argument("--hole-frame", choices=HOLE_FRAMES, default="tip",
                    help="with --hole-weight: the hole head predicts the offset from the tip (tip, default) or where "
                         "the hole is in the world, the tip's own position then subtracted (world)")
     p.add_argument("--val-fraction", type=float, default=0.2, help="episodes held out (default: 0.2)")

@@ -77,3 +77,15 @@ def test_bench_env_reports_both_rates_and_their_ratio():
     # one pair: the ratio of times is the ratio of rates
     assert result["env_over_floor"] == pytest.approx(result["floor_steps_per_s"] / result["env_steps_per_s"],
                                                      abs=0.01)
+
+
+def test_the_parser_is_built_without_torch():
+    """`vt --help` and every command's --help build the parser without importing torch (3.2 s -> 0.75 s here):
+    the choices come from light modules (vtmodels.names, vtdata.policies)."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from pipelines.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('torch', 'lerobot', 'vtmodels.model') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"

@@ -29,8 +29,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-import torch
+
+if TYPE_CHECKING:  # torch is imported where it is used: `vt --help` builds this module's choices without it
+    import torch
 
 from vtdata import schema
 
@@ -41,6 +45,8 @@ STOCK_METHODS = {
 
 
 def _stock_sample(ds, i: int, rows, method: str, length_of: dict[int, tuple[int, int]]) -> dict[str, torch.Tensor]:
+    import torch
+
     """The TrainingSamples content of frame i, from stock LeRobotDataset calls only."""
     item = ds[i]
     partner = int(item[schema.PARTNER])
@@ -148,6 +154,8 @@ def bench_load(root: str | Path | None = None, frames: int = 1000, *, stock_fram
     Returns a dict of figures; "ratio" is loader (sequential, cold cache, first
     pass) over stock samples/s.
     """
+    import torch
+
     from vtdata.loader import DEFAULT_CACHE_MB, EpisodeBlockSampler, TrainingSamples
 
     for name, value, low in (("frames", frames, 1), ("stock_frames", stock_frames, 1), ("workers", workers, 0),

@@ -52,11 +52,10 @@ from vtdata.cell.shapes import PEG_SHAPES
 from vtdata.files import atomic_write, lock_output, pause_point, remove_tree, wait_until_unlocked, worker_init
 from vtdata.labels import AlignmentParams, ContactParams, flow_from_kinematics
 from vtdata.merge import DENSE_LABELS_FILE, DatasetError, merge_datasets, read_info
-from vtdata.policies import POLICY_NAMES, ExploreConfig, ExplorePolicy, make_policy
+from vtdata.policies import COLLECT_POLICIES, POLICY_NAMES, ExploreConfig, ExplorePolicy, make_policy  # noqa: F401
 from vtdata.provenance import code_version
 from vtdata.seeding import episode_generator, episode_seeds
 
-COLLECT_POLICIES = (*POLICY_NAMES, "mixed")
 SHARD_PREFIX = "ep-"
 LOCK_FILE = "lock"  # in the work folder: held by the collecting process for its lifetime
 WORKERS_LOCK_FILE = "workers.lock"  # held shared by each worker process for its lifetime

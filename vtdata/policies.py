@@ -18,6 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 POLICY_NAMES = ("random", "heuristic", "explore")
+COLLECT_POLICIES = (*POLICY_NAMES, "mixed")  # what `vt collect --policy` takes (mixed: random and heuristic)
 
 
 @dataclass(frozen=True)

@@ -41,11 +41,7 @@ from .heads import (
     TouchHead,
 )
 
-MODALITIES = ("rgb", "depth", "ft", "proprio", "tactile")
-DEFAULT_MODALITIES = ("rgb", "depth", "ft", "proprio")  # the paper's; "tactile" needs a dataset with pads
-VISION = ("rgb", "depth")
-HAPTIC = ("ft", "proprio", "tactile")
-FUSIONS = ("poe", "concat")
+from .names import DEFAULT_MODALITIES, FUSIONS, HAPTIC, HOLE_FRAMES, MODALITIES, VISION  # noqa: F401  (re-exported)
 
 
 @dataclass(frozen=True)
@@ -176,7 +172,6 @@ class ModelConfig:
         return tuple(m for m in self.modalities if m in HAPTIC)
 
 
-HOLE_FRAMES = ("tip", "world")
 # hole_frame "world": the head predicts the hole's bottom relative to this point (m, the robot's base frame: the
 # centre of the cell's box range at the hole floor's height), in units of TOUCH_SCALE_M. Frozen: it is part of
 # every world-frame checkpoint's meaning (and not stored in them), so it must not follow the cell's defaults.
