@@ -173,6 +173,13 @@ def _small_cell(rank: int, max_steps: int = 3):
     return PegInsertionEnv(image_size=32, max_steps=max_steps)
 
 
+def _encoded_cell(rank: int, max_steps: int, spec: tuple):
+    """A small cell wrapped in its own features, as a subprocess worker of the default VecEnv builds it."""
+    from vtrl.encoded_env import make_features, wrap_features
+
+    return wrap_features(_small_cell(rank, max_steps), make_features(spec))
+
+
 class _FailingCell(PegInsertionEnv):
     """A cell whose third step raises (an env failing inside a grouped worker)."""
 
@@ -192,8 +199,11 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir, r
     """vec_env "grouped": 3 cells in 2 worker processes (a group of 2 encoded as one batch, and 1). Every z,
     terminal observation, reward and done equals what the same cells give in one process (EncodedDummyVecEnv,
     the same seeds and actions) to float rounding; attributes and methods reach each env by its global index.
-    With --hole-memory too: each worker keeps its envs' memories through their resets as the one process does."""
+    With --hole-memory too: each worker keeps its envs' memories through their resets as the one process does,
+    and so does each process of the default VecEnv (one env per subprocess, its features' slot 0)."""
     import functools
+
+    from stable_baselines3.common.vec_env import SubprocVecEnv
 
     from vtrl.encoded_env import EncoderFeatures
     from vtrl.vec_encoded import EncodedDummyVecEnv
@@ -204,14 +214,16 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir, r
     dim = 16 + (3 if memory else 0)
     # the envs end on different steps (2, 3, 3), so a worker encodes the terminal observations of some of its envs
     fns = [functools.partial(_small_cell, j, max_steps) for j, max_steps in enumerate((2, 3, 3))]
-    grouped = GroupedSubprocVecEnv(fns, workers=2, spec=(str(enc), False, memory, memory),
-                                   observation_space=features.space)
+    spec = (str(enc), False, memory, memory)
+    grouped = GroupedSubprocVecEnv(fns, workers=2, spec=spec, observation_space=features.space)
     local = EncodedDummyVecEnv([f for f in fns], features)
+    seen = []  # the one process's z and terminal observations, step by step
     try:
         assert grouped.groups == [[0, 1], [2]] and grouped.observation_space == features.space
         for venv in (grouped, local):
             venv.seed(11)
         za, zb = grouped.reset(), local.reset()
+        zb0 = zb.copy()
         assert za.shape == (3, dim) and za.dtype == np.float32
         np.testing.assert_allclose(za, zb, rtol=1e-5, atol=1e-5)
         assert not np.allclose(za[0], za[2])
@@ -223,6 +235,7 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir, r
             np.testing.assert_allclose(ra, rb, rtol=1e-6)
             assert np.array_equal(da, db)
             ended.append(da.tolist())
+            seen.append((zb, [b.get("terminal_observation") for b in ib]))
             for a, b in zip(ia, ib):
                 assert ("terminal_observation" in a) == ("terminal_observation" in b)
                 if "terminal_observation" in a:
@@ -239,6 +252,21 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir, r
     finally:
         grouped.close()
         local.close()
+    if memory:
+        sub = SubprocVecEnv([functools.partial(_encoded_cell, j, max_steps, spec)
+                             for j, max_steps in enumerate((2, 3, 3))])
+        try:
+            sub.seed(11)
+            np.testing.assert_allclose(sub.reset(), zb0, rtol=1e-5, atol=1e-5)
+            for zb, terminal in seen:
+                z, _r, _d, infos = sub.step(actions)
+                np.testing.assert_allclose(z, zb, rtol=1e-5, atol=1e-5)
+                for info, want in zip(infos, terminal):
+                    assert ("terminal_observation" in info) == (want is not None)
+                    if want is not None:
+                        np.testing.assert_allclose(info["terminal_observation"], want, rtol=1e-5, atol=1e-5)
+        finally:
+            sub.close()
     with pytest.raises(ValueError, match=r"workers must be between 1 and the number of envs \(3\), got 4"):
         GroupedSubprocVecEnv(fns, workers=4)
 
