@@ -133,7 +133,7 @@ def cmd_compare(args) -> dict[str, Any]:
 
     from vtrl.experiments import compare
 
-    result = compare(args.run_dir, args.out, probe=args.probe)
+    result = compare(args.run_dir, args.out, probe=args.probe, spec=args.spec)
     for a in result["arms"]:
         ev = a.get("eval") or {}
         print(f"{a['stage']:<14} {a['representation']:<40} train reward {a['train_last50_reward_percent'] or 0:5.1f}%  "
@@ -253,9 +253,14 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                                           "stage, its representation's held-out figures and its evaluation) into "
                                           "comparison.md / comparison.json, training_curves.png and outcomes.png.",
                               epilog="example:\n  vt run ablation-modalities\n"
-                                     "  vt compare runs/ablation-modalities --out results/ablation")
+                                     "  vt compare runs/ablation-modalities --out results/ablation\n"
+                                     "  vt run robustness --workdir runs/ablation-modalities   # shares its stages\n"
+                                     "  vt compare runs/ablation-modalities --spec robustness --out results/robustness")
     c.add_argument("run_dir", help="the --workdir of a `vt run` (e.g. runs/ablation-modalities)")
     c.add_argument("--out", required=True, help="folder for comparison.md, comparison.json and the plots")
+    c.add_argument("--spec", default=None, metavar="SPEC",
+                   help="tabulate this spec's stages (a spec file or a shipped spec's name; default: the spec that "
+                        "ran last in RUN_DIR, since two specs may share a work directory)")
     c.add_argument("--probe", action="store_true",
                    help="also probe each frozen representation without a probe stage in the run (vt probe's "
                         "defaults: 300 fresh placements, linear and MLP, about a minute each)")

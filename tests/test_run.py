@@ -495,6 +495,10 @@ def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbation
     assert any("| square | square | camera occluded, steps 2-6 |" in r for r in rows)
     assert (out / "evaluations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "evaluations.png" in data["files"]
+    # --spec: the stages of the named spec, not of the one that ran last (tiny.yaml has no extra evaluations)
+    again = compare(story.workdir, tmp_path / "cmp-spec", spec=story.workdir.parent.parent / "tiny.yaml")
+    assert {e["stage"] for e in again["arms"][0]["evaluations"]} == {"eval"}
+    assert again["run"]["spec"] == data["run"]["spec"] and again["run"]["overrides"] == data["run"]["overrides"]
 
 
 def test_compare_lists_hole_estimates_and_keeps_on_policy_probes_out_of_the_probe_column(tmp_path):

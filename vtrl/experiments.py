@@ -17,8 +17,8 @@ own peg as trained is the arm's headline). It writes
 
 Only finished stages are read (the newest manifest of each stage), and only the stages of the spec that ran
 last in the work directory (its run.json: e.g. `vt run robustness --workdir runs/ablation-modalities` reuses
-the ablation's stages, and a comparison after it shows the robustness spec's); nothing is recomputed, except
-with
+the ablation's stages, and a comparison after it shows the robustness spec's), or of the spec named by
+``spec`` (``vt compare --spec``); nothing is recomputed, except with
 ``probe=True``: then each arm's frozen representation that no probe stage of the run probed is probed
 (vtrl.probe: how much of the peg tip's position relative to the hole - what a policy must know to find the
 hole - linear and MLP maps recover from z on fresh placements).
@@ -148,13 +148,23 @@ def hole_estimates(manifests: dict[str, dict]) -> list[dict[str, Any]]:
     return rows
 
 
-def collect_arms(run_dir: str | Path) -> dict[str, Any]:
-    """The numbers of every policy arm of a finished (or partly finished) run."""
+def collect_arms(run_dir: str | Path, spec: str | Path | None = None) -> dict[str, Any]:
+    """The numbers of every policy arm of a finished (or partly finished) run: of the stages of `spec` (a spec
+    file or a shipped spec's name), by default of the spec that ran last in `run_dir` (two specs may share a
+    work directory)."""
     run_dir = Path(run_dir).expanduser()
     manifests = _manifests(run_dir)
     record = run_dir / "run.json"
-    if record.is_file():  # the stages of the spec that ran last here (two specs may share a work directory)
-        names = _spec_stage_names(json.loads(record.read_text(encoding="utf-8")))
+    last = json.loads(record.read_text(encoding="utf-8")) if record.is_file() else {}
+    chosen = None
+    if spec is not None:
+        from pipelines.run import find_spec, load_spec
+
+        chosen = load_spec(find_spec(str(spec)))
+        names = {st.name for st in chosen.stages}
+        manifests = {n: m for n, m in manifests.items() if n in names}
+    elif last:
+        names = _spec_stage_names(last)
         if names:
             manifests = {n: m for n, m in manifests.items() if n in names}
     policies = {n: m for n, m in manifests.items() if m.get("kind") == "train-policy"}
@@ -209,10 +219,11 @@ def collect_arms(run_dir: str | Path) -> dict[str, Any]:
         pc = meta["policy_config"]
         arm["options"] = policy_options(pc)
         arms.append(arm)
-    run = {}
-    if (run_dir / "run.json").is_file():
-        r = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
-        run = {"spec": r.get("spec"), "spec_path": r.get("spec_path"), "overrides": r.get("overrides")}
+    run = {"spec": last.get("spec"), "spec_path": last.get("spec_path"), "overrides": last.get("overrides")} \
+        if last else {}
+    if chosen is not None:  # the overrides are known only when the chosen spec is the one that ran last
+        run = {"spec": chosen.name, "spec_path": chosen.path,
+               "overrides": last.get("overrides") if last.get("spec") == chosen.name else None}
     return {"run_dir": str(run_dir), "run": run, "arms": arms, "hole_estimates": hole_estimates(manifests)}
 
 
@@ -562,11 +573,12 @@ def _png(fig) -> bytes:
     return buf.getvalue()
 
 
-def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False) -> dict[str, Any]:
+def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False,
+            spec: str | Path | None = None) -> dict[str, Any]:
     """Write comparison.md / .json and the two plots for the run into out_dir; return the numbers.
     probe=True probes every arm's frozen encoder that no probe stage of the run probed (vtrl.probe, about a
-    minute each)."""
-    data = collect_arms(run_dir)
+    minute each). `spec`: tabulate that spec's stages (default: the spec that ran last in run_dir)."""
+    data = collect_arms(run_dir, spec)
     if probe:
         from .probe import probe_encoder
 
