@@ -20,7 +20,8 @@
 # 1000, placements no collection or training episode used (they use seeds 0-2).
 #
 #   vt run insertion                                   # everything (hours on a 2-core CPU; resumable)
-#   vt run insertion --only probe-hole                 # one stage and what it needs
+#   vt run insertion --upto probe-hole                 # one stage and what it needs
+#   vt run insertion --only probe-hole                 # one stage (its inputs must be up to date)
 #   vt compare runs/insertion --out results/insertion
 #
 # The paper's budget (a GPU workstation): 100k frames, 20 epochs, 1.2k episodes of 500 steps:

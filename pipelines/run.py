@@ -430,9 +430,18 @@ class PlanItem:
                 "action": self.action, "reason": self.reason, "fingerprint": self.fingerprint}
 
 
-def select(spec: Spec, only: str | None = None, from_: str | None = None) -> list[bool]:
-    if only and from_:
-        raise SpecError("--only and --from cannot be combined")
+def select(spec: Spec, only: str | None = None, from_: str | None = None, upto: str | None = None) -> list[bool]:
+    """Which stages are selected: all; `only` one; `from_` it and every stage after it; `upto` it and every stage
+    it needs, directly or through others (those that are up to date are skipped as always)."""
+    if sum(x is not None for x in (only, from_, upto)) > 1:
+        raise SpecError("--only, --from and --upto cannot be combined: give one of them")
+    if upto:
+        spec.stage(upto)
+        needed = {upto}
+        for s in reversed(spec.stages):  # a stage's inputs come before it in the spec
+            if s.name in needed:
+                needed |= {inp.stage for inp in s.inputs.values() if inp.stage is not None}
+        return [s.name in needed for s in spec.stages]
     if only:
         spec.stage(only)
         return [s.name == only for s in spec.stages]
@@ -458,9 +467,9 @@ def _input_artifacts(stage: StageSpec, outputs: dict[str, Artifact | None],
 
 
 def compute_plan(spec: Spec, workdir: Path, *, only: str | None = None, from_: str | None = None,
-                 force: bool = False) -> list[PlanItem]:
+                 upto: str | None = None, force: bool = False) -> list[PlanItem]:
     """What `vt run` would do, stage by stage, given what the work directory holds."""
-    selected = select(spec, only, from_)
+    selected = select(spec, only, from_, upto)
     outputs: dict[str, Artifact | None] = {}
     externals: dict[str, Artifact] = {}
     plan: list[PlanItem] = []
@@ -474,8 +483,8 @@ def compute_plan(spec: Spec, workdir: Path, *, only: str | None = None, from_: s
             outputs[stage.name] = None
             if chosen and upstream.action == "stale":
                 raise SpecError(f"{stage.name} needs the {slot} made by {producer!r}, which is not up to date "
-                                f"({upstream.reason}) and not selected; run with --from {producer} (or without "
-                                f"--only/--from)")
+                                f"({upstream.reason}) and not selected; run with --upto {stage.name} (it and what "
+                                f"it needs) or --from {producer}")
             plan.append(PlanItem(stage, chosen, "run" if chosen else "stale",
                                  f"input {slot} is rebuilt by {producer}"))
             continue
@@ -564,16 +573,18 @@ def format_figures(figures: dict[str, Any], limit: int = 6) -> str:
 
 
 def run_pipeline(spec: Spec, workdir: Path | None = None, *, only: str | None = None, from_: str | None = None,
-                 force: bool = False, dry_run: bool = False, progress: bool = True,
+                 upto: str | None = None, force: bool = False, dry_run: bool = False, progress: bool = True,
                  echo: Callable[[str], None] = print) -> dict[str, Any]:
     """Run (or with dry_run, plan) the spec; returns the run record. Never raises for a failed stage: the
     record says "status": "failed" with the error (SpecError for a spec that cannot run at all)."""
     workdir = (Path(workdir).expanduser() if workdir is not None else default_workdir(spec)).absolute()
-    plan = compute_plan(spec, workdir, only=only, from_=from_, force=force)
+    plan = compute_plan(spec, workdir, only=only, from_=from_, upto=upto, force=force)
     echo(format_plan(spec, workdir, plan))
     record: dict[str, Any] = {"spec": spec.name, "spec_path": spec.path, "workdir": str(workdir),
                               "overrides": spec.overrides, "only": only, "from": from_, "force": force,
                               "plan": [p.to_dict() for p in plan]}
+    if upto is not None:  # recorded only when given (earlier records have no such key)
+        record["upto"] = upto
     if dry_run:
         record["status"] = "dry-run"
         return record

@@ -50,7 +50,7 @@ def cmd_run(args) -> dict[str, Any]:
     from pipelines.run import load_spec, run_pipeline
 
     spec = load_spec(args.spec, args.set or [])
-    record = run_pipeline(spec, Path(args.workdir) if args.workdir else None, only=args.only, from_=args.from_,
+    record = run_pipeline(spec, Path(args.workdir) if args.workdir else None, only=args.only, from_=args.from_, upto=args.upto,
                           force=args.force, dry_run=args.dry_run, progress=not args.quiet)
     record["command"] = "run"
     if record["status"] == "failed":
@@ -76,6 +76,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                               help="run a pipeline spec stage by stage, skipping what is up to date")
     r.add_argument("spec", metavar="SPEC", help="a pipeline spec (YAML file) or a shipped spec's name")
     r.add_argument("--only", metavar="STAGE", default=None, help="run this stage only (its inputs must be up to date)")
+    r.add_argument("--upto", metavar="STAGE", default=None,
+                   help="run this stage and the stages it needs that are not up to date (none of the others)")
     r.add_argument("--from", dest="from_", metavar="STAGE", default=None,
                    help="run from this stage on (the stages before it must be up to date)")
     r.add_argument("--dry-run", action="store_true", help="print the plan (what would run, resume or be skipped)")

@@ -284,6 +284,15 @@ def test_only_and_from_use_the_outputs_before_them(story):
         compute_plan(tiny("train-repr.epochs=3"), story.workdir, only="eval-repr")
     with pytest.raises(SpecError, match="no stage 'evl-repr'"):
         compute_plan(tiny(), story.workdir, only="evl-repr")
+    # --upto: the stage and what it needs, not what comes after it nor what it does not need
+    assert actions(tiny("train-repr.epochs=3"), story.workdir, upto="eval-repr") == {
+        "collect": "skip", "label": "skip", "validate": "skip", "push": "skip", "train-repr": "run",
+        "eval-repr": "run", "train-policy": "stale", "eval": "stale"}
+    assert actions(tiny("train-repr.epochs=3"), story.workdir, upto="push") == {
+        "collect": "skip", "label": "skip", "validate": "skip", "push": "skip", "train-repr": "stale",
+        "eval-repr": "stale", "train-policy": "stale", "eval": "stale"}
+    with pytest.raises(SpecError, match="--only, --from and --upto cannot be combined"):
+        compute_plan(tiny(), story.workdir, only="push", upto="push")
     before = sorted(p.name for p in (story.workdir / "stages" / "collect").iterdir())
     dry = run_pipeline(tiny("collect.seed=1"), story.workdir, dry_run=True, echo=lambda *_: None)
     assert dry["status"] == "dry-run" and [p["action"] for p in dry["plan"]] == ["run"] * 8

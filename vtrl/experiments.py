@@ -99,7 +99,7 @@ def _spec_stage_names(record: dict) -> set[str]:
     """The stages of the spec that ran last (all of them, also after `vt run --only STAGE`, when the spec can
     still be read; else the stages that run recorded)."""
     ran = {s["stage"] for s in record.get("stages") or []}
-    if record.get("only") or record.get("from"):
+    if record.get("only") or record.get("from") or record.get("upto"):
         from pipelines.run import find_spec, load_spec
 
         try:
