@@ -50,8 +50,8 @@ def cmd_run(args) -> dict[str, Any]:
     from pipelines.run import load_spec, run_pipeline
 
     spec = load_spec(args.spec, args.set or [])
-    record = run_pipeline(spec, Path(args.workdir) if args.workdir else None, only=args.only, from_=args.from_, upto=args.upto,
-                          force=args.force, dry_run=args.dry_run, progress=not args.quiet)
+    record = run_pipeline(spec, Path(args.workdir) if args.workdir else None, only=args.only, from_=args.from_,
+                          upto=args.upto, force=args.force, dry_run=args.dry_run, progress=not args.quiet)
     record["command"] = "run"
     if record["status"] == "failed":
         print(f"vt run: stage {record.get('failed_stage')} failed: {record.get('error')}", file=sys.stderr)

@@ -100,13 +100,18 @@ def _spec_stage_names(record: dict) -> set[str]:
     still be read; else the stages that run recorded)."""
     ran = {s["stage"] for s in record.get("stages") or []}
     if record.get("only") or record.get("from") or record.get("upto"):
-        from pipelines.run import find_spec, load_spec
-
         try:
-            return {st.name for st in load_spec(find_spec(record.get("spec_path") or record["spec"])).stages}
+            return {st.name for st in _load_spec(record.get("spec_path") or record["spec"]).stages}
         except Exception:  # noqa: BLE001 - the spec moved or changed: the recorded stages
             return ran
     return ran
+
+
+def _load_spec(text: str | Path):
+    """A spec from its file or a shipped spec's name (pipelines.run)."""
+    from pipelines.run import find_spec, load_spec
+
+    return load_spec(find_spec(str(text)))
 
 
 def _probes(manifests: dict[str, dict]) -> dict[str, dict]:
@@ -158,9 +163,7 @@ def collect_arms(run_dir: str | Path, spec: str | Path | None = None) -> dict[st
     last = json.loads(record.read_text(encoding="utf-8")) if record.is_file() else {}
     chosen = None
     if spec is not None:
-        from pipelines.run import find_spec, load_spec
-
-        chosen = load_spec(find_spec(str(spec)))
+        chosen = _load_spec(spec)
         names = {st.name for st in chosen.stages}
         manifests = {n: m for n, m in manifests.items() if n in names}
     elif last:
