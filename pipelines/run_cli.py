@@ -12,6 +12,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+SHIPPED_SPECS = tuple(sorted(p.stem for p in Path(__file__).resolve().parent.glob("*.yaml")))
+
 RUN_DESCRIPTION = """\
 Run a pipeline spec (pipelines/*.yaml) stage by stage: collect, label, validate, push, train-repr,
 eval-repr, train-policy, eval. A stage whose inputs are unchanged - its config, the vt package version
@@ -21,7 +23,8 @@ train-policy resume their partial output). Each completed stage writes a manifes
 output ids, code version, time, figures); the run ends with a summary and writes report.md (with the
 figures' PNGs) into the work directory.
 
-SPEC is a YAML file or the name of a shipped spec: quickstart, paper, ablation-modalities.
+SPEC is a YAML file or the name of a shipped spec (pipelines/*.yaml):
+  {shipped}.
 --set STAGE.FIELD=VALUE changes a config field (VALUE is YAML: 3, 0.5, true, [square, round]);
 STAGE.runtime.FIELD a runtime option (workers, device: not fingerprinted), STAGE.inputs.SLOT an input;
 STAGE may be a pattern ('pol-*.episodes=1200' sets every stage whose name matches).
@@ -31,7 +34,8 @@ examples:
   vt run quickstart --dry-run --set collect.seed=1        # what would rerun
   vt run quickstart --from train-repr --set train-repr.epochs=5
   vt run paper --set train-repr.runtime.device=cuda
-work directory: runs/<spec name> (--workdir); datasets are published to the local store ($VT_HOME)."""
+work directory: runs/<spec name> (--workdir); datasets are published to the local store ($VT_HOME).""".format(
+    shipped=", ".join(SHIPPED_SPECS))
 
 LINEAGE_DESCRIPTION = """\
 Print the chain of stages that made ARTIFACT, back to the dataset version and the collection config

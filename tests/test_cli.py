@@ -89,3 +89,17 @@ def test_the_parser_is_built_without_torch():
             "print(sorted(m for m in ('torch', 'lerobot', 'vtmodels.model') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_run_help_names_every_shipped_spec(capsys):
+    """`vt run --help` lists the specs a bare name finds (pipelines/*.yaml), not a list written once by hand."""
+    from pathlib import Path
+
+    import pipelines
+
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    shipped = sorted(p.stem for p in Path(pipelines.__file__).parent.glob("*.yaml"))
+    assert len(shipped) >= 8
+    assert ", ".join(shipped) in text
