@@ -249,6 +249,45 @@ def test_collect_killed_with_two_workers_leaves_no_process_and_resumes_to_the_sa
     assert not work_dir(out).exists()
 
 
+def _pids(lines: list[str]) -> list[int]:
+    return [int(line.split()[1]) for line in lines]
+
+
+def test_a_collection_worker_that_dies_is_replaced_and_the_dataset_is_the_same(reference, tmp_path):
+    """A worker that a native crash ends (SIGABRT, as glibc's heap check sends it) while it collects: new
+    workers redo its episodes, the collection ends with status 0 and the same dataset, stderr names the
+    restart and faulthandler's stack of the dead worker."""
+    out = tmp_path / "crashed"
+    run = Run(["collect", *COLLECT_ARGS, "--workers", "2", "--publish-every", "0", "--out", str(out)], tmp_path,
+              points="collect.writing-shard#1")
+    first = _pids(run.wait_paused(2))  # both workers simulated an episode and are about to write it
+    os.kill(first[0], signal.SIGABRT)
+    replaced = _pids(run.wait_paused(4))[2:]  # the new pool's two workers, at the same point
+    assert not set(replaced) & set(first)
+    run.go()
+    status, stderr = run.finish()
+    assert status == 0, stderr
+    assert "a collection worker died" in stderr and "restart 1 of 2" in stderr, stderr
+    assert "Fatal Python error: Aborted" in stderr and "pause_point" in stderr, stderr  # where it died
+    _same_dataset(reference, out)
+    assert not work_dir(out).exists()
+
+
+def test_a_collection_whose_workers_keep_dying_stops_with_one_error(tmp_path):
+    """The third death in one collection ends it (exit 1) with an error that says so and how to go on."""
+    out = tmp_path / "crashing"
+    run = Run(["collect", *COLLECT_ARGS, "--workers", "2", "--publish-every", "0", "--out", str(out)], tmp_path,
+              points="collect.writing-shard#1")
+    for round_ in range(1, 4):
+        pids = _pids(run.wait_paused(2 * round_))[-2:]
+        os.kill(pids[0], signal.SIGKILL)
+    status, stderr = run.finish()
+    assert status == 1, stderr
+    assert stderr.count("starting new workers") == 2, stderr
+    assert "died" in stderr and "3 times" in stderr and "--resume" in stderr, stderr
+    assert finished_shards(work_dir(out)) == {}
+
+
 def test_a_resume_waits_for_workers_of_a_killed_run(tmp_path, monkeypatch):
     """Were a worker of a killed run still alive (it holds the workers' lock while it lives), a resume would
     wait for it, then refuse: it never races it."""

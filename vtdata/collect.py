@@ -35,6 +35,7 @@ import math
 import multiprocessing
 import os
 import shutil
+import sys
 import tempfile
 import time
 import uuid
@@ -59,6 +60,7 @@ from vtdata.seeding import episode_generator, episode_seeds
 SHARD_PREFIX = "ep-"
 LOCK_FILE = "lock"  # in the work folder: held by the collecting process for its lifetime
 WORKERS_LOCK_FILE = "workers.lock"  # held shared by each worker process for its lifetime
+MAX_WORKER_RESTARTS = 2  # a collection whose worker died starts new workers this many times, then stops
 WORKERS_WAIT_S = 30.0  # how long a new run waits for workers of a killed one to be gone (they end within ms)
 
 
@@ -619,6 +621,26 @@ def _camera_meta(config: CollectConfig) -> dict:
 SHARD_WRITERS = ("direct", "lerobot")  # write_shard, write_shard_lerobot (the reference `vt bench collect` times)
 
 
+def _run_pool(config: CollectConfig, work: Path, todo: list[int], workers: int, writer: str,
+              finished: Callable[[dict], None]) -> None:
+    """Collect the episodes `todo` on a pool of `workers` processes, calling `finished` with each summary.
+    Raises BrokenProcessPool when a worker dies."""
+    ctx = multiprocessing.get_context("spawn")
+    # Workers end with this process (kill -9 included) and hold the workers' lock while they live.
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=worker_init,
+                               initargs=(os.getpid(), str(work / WORKERS_LOCK_FILE), _one_thread_per_worker()))
+    try:
+        pending = {pool.submit(collect_episode, config, str(work), i, writer) for i in todo}
+        while pending:
+            complete, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in complete:
+                finished(fut.result())
+    finally:
+        # On Ctrl-C or an error: drop the episodes not started; the running ones finish
+        # their shard (or leave a temporary folder that --resume clears).
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
 def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool = False,
             publish_every: float = 10.0, progress: Callable[[dict], None] | None = None,
             writer: str = "direct") -> dict:
@@ -666,10 +688,15 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
         if created:
             remove_tree(work)
         raise _finished_dataset_error(out)
-    # Nothing of an earlier, killed run still writes: its workers hold the workers' lock until they are gone.
-    wait_until_unlocked(work / WORKERS_LOCK_FILE, WORKERS_WAIT_S, str(out))
-    for stale in (work / "episodes").glob(f".{SHARD_PREFIX}*"):
-        remove_tree(stale)  # shards a killed worker left half-written (a killed publish: see merge_datasets)
+
+    def clear_stale() -> None:
+        # Nothing of an earlier, killed run (or a dead pool) still writes: its workers hold the workers' lock
+        # until they are gone. Then its half-written shards go (a killed publish: see merge_datasets).
+        wait_until_unlocked(work / WORKERS_LOCK_FILE, WORKERS_WAIT_S, str(out))
+        for stale in (work / "episodes").glob(f".{SHARD_PREFIX}*"):
+            remove_tree(stale)
+
+    clear_stale()
     if saved is None:
         atomic_write(config_file, json.dumps(config.to_dict(), indent=2).encode("utf-8"))
     tasks = [schema.task_sentence(p) for p in dict.fromkeys(config.pegs)]
@@ -709,25 +736,29 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
             for i in todo:
                 finished(collect_episode(config, str(work), i, writer))
         else:
-            ctx = multiprocessing.get_context("spawn")
-            # Workers end with this process (kill -9 included) and hold the workers' lock while they live.
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=worker_init,
-                                       initargs=(os.getpid(), str(work / WORKERS_LOCK_FILE),
-                                                 _one_thread_per_worker()))
-            try:
-                pending = {pool.submit(collect_episode, config, str(work), i, writer) for i in todo}
-                while pending:
-                    complete, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in complete:
-                        finished(fut.result())
-            finally:
-                # On Ctrl-C or an error: drop the episodes not started; the running ones finish
-                # their shard (or leave a temporary folder that --resume clears).
-                pool.shutdown(wait=True, cancel_futures=True)
+            restarts = 0
+            while todo:
+                try:
+                    _run_pool(config, work, todo, workers, writer, finished)
+                    break
+                except BrokenProcessPool as exc:
+                    # A worker died (a native crash: a signal, glibc's heap check). The episodes are
+                    # deterministic per index, so the ones it was writing are redone by new workers.
+                    if restarts >= MAX_WORKER_RESTARTS:
+                        raise
+                    restarts += 1
+                    clear_stale()
+                    done = finished_shards(work)
+                    todo = [i for i in config.indices if i not in done]
+                    print(f"vt collect: a collection worker died ({exc}); starting new workers (restart {restarts} of "
+                          f"{MAX_WORKER_RESTARTS}); {len(done)} finished episodes are kept, {len(todo)} "
+                          f"to go", file=sys.stderr, flush=True)
     except BrokenProcessPool as exc:
         publish_after_error()
-        raise RuntimeError(f"a collection worker died ({exc}); {len(finished_shards(work))} finished episodes "
-                           f"are kept in {out}; rerun with --resume to complete the collection") from None
+        raise RuntimeError(f"a collection worker died ({exc}) {MAX_WORKER_RESTARTS + 1} times; "
+                           f"{len(finished_shards(work))} finished episodes are kept in {out}; the workers' "
+                           f"error output above says where it died; rerun with --resume to complete the "
+                           f"collection") from None
     except BaseException:
         publish_after_error()
         raise

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import faulthandler
 import fcntl
 import hashlib
 import os
@@ -203,8 +204,11 @@ def die_with_parent(parent_pid: int) -> None:
 
 def worker_init(parent_pid: int, shared_lock: str | None = None, env: dict[str, str] | None = None) -> None:
     """Initializer of vt's worker pools: die with the parent, hold `shared_lock` shared for life (so a later
-    writer can wait until every worker of a killed run is gone: `wait_until_unlocked`), set `env`."""
+    writer can wait until every worker of a killed run is gone: `wait_until_unlocked`), set `env`. A worker
+    that a native crash kills (a segfault, glibc's abort on a corrupted heap) prints the Python stack it was
+    in to stderr first (faulthandler)."""
     die_with_parent(parent_pid)
+    faulthandler.enable()
     if env:
         os.environ.update(env)
     if shared_lock is not None:
