@@ -60,6 +60,7 @@ from vtdata.seeding import episode_generator, episode_seeds
 SHARD_PREFIX = "ep-"
 LOCK_FILE = "lock"  # in the work folder: held by the collecting process for its lifetime
 WORKERS_LOCK_FILE = "workers.lock"  # held shared by each worker process for its lifetime
+RESUME_HINT = "rerun the collection to complete it (`vt collect ... --resume`; `vt run` resumes its stage itself)"
 MAX_WORKER_RESTARTS = 2  # a collection whose worker died starts new workers this many times, then stops
 WORKERS_WAIT_S = 30.0  # how long a new run waits for workers of a killed one to be gone (they end within ms)
 
@@ -757,15 +758,14 @@ def collect(config: CollectConfig, out: Path, *, workers: int = 1, resume: bool 
         publish_after_error()
         raise RuntimeError(f"a collection worker died ({exc}) {MAX_WORKER_RESTARTS + 1} times; "
                            f"{len(finished_shards(work))} finished episodes are kept in {out}; the workers' "
-                           f"error output above says where it died; rerun with --resume to complete the "
-                           f"collection") from None
+                           f"error output above says where it died; {RESUME_HINT}") from None
     except BaseException:
         publish_after_error()
         raise
     shards = finished_shards(work)
     missing = [i for i in config.indices if i not in shards]
     if missing:
-        raise RuntimeError(f"episodes {missing[:10]} did not finish; rerun with --resume")
+        raise RuntimeError(f"episodes {missing[:10]} did not finish; {RESUME_HINT}")
     ordered = [shards[i] for i in config.indices]
     episodes = [json.loads((p / "meta" / "vt_episode.json").read_text()) for p in ordered]
     result = merge_datasets(ordered, out, contact=config.contact, alignment=config.alignment, vt_meta=meta,
