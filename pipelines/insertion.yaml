@@ -329,10 +329,10 @@ stages:
   - {name: eval-hole-many-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-many-mem-shape100-s0}, config: *eval,
      runtime: *workers}
 
-  # --- next (not run yet): 128 px, many placements, the world-frame head: the diagnostic's 2.5 mm at 128 px from
-  # 1,000 placements is below the 5 mm where the privileged policy's search still completes 52-76 %. 1,200 new
-  # placements (episodes 2000-3199 of seed 0, used by no other stage), 3 epochs; policies with the remembered
-  # estimate over three seeds.
+  # --- 128 px, many placements, the world-frame head (results/insertion: run up to seed 1; seed 2 not yet): the
+  # diagnostic's 2.5 mm at 128 px from 1,000 placements is below the 5 mm where the privileged policy's search
+  # still completes 52-76 %. 1,200 new placements (episodes 2000-3199 of seed 0, used by no other stage),
+  # 3 epochs; policies with the remembered estimate over three seeds.
   - name: collect-128
     kind: collect
     config: {policy: explore, pegs: [square], episodes: 1200, seed: 0, first_episode: 2000, max_steps: 200,
@@ -362,6 +362,31 @@ stages:
      config: *eval, runtime: *workers}
   - {name: eval-hole-world-128-mem-shape100-s2, kind: eval, inputs: {policy: pol-hole-world-128-mem-shape100-s2},
      config: *eval, runtime: *workers}
+
+  # --- next (not run yet): the 128 px row's control for the resolution: the same 1,200 placements (the same
+  # episodes of the same seed) at 64 px, the same head, epochs and policy, so that the image size is the only
+  # change between its rows and the 128 px ones
+  - name: collect-1200-64
+    kind: collect
+    config: {policy: explore, pegs: [square], episodes: 1200, seed: 0, first_episode: 2000, max_steps: 200,
+             settle_steps: 5, image_size: 64, explore_steps: [0, 30]}
+    runtime: {workers: 2}
+  - {name: label-1200-64, kind: label, inputs: {dataset: collect-1200-64},
+     config: {alignment: {min_shift: 2, max_shift: 20, min_distance_mm: 30}}}
+  - {name: push-1200-64, kind: push, inputs: {dataset: label-1200-64}}
+  - name: repr-hole-world-1200-64
+    kind: train-repr
+    inputs: {dataset: push-1200-64}
+    config:
+      <<: *repr
+      epochs: 3
+      model: {image_size: 64, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio], hole_weight: 1.0,
+              hole_frame: world}
+  - {name: probe-hole-world-1200-64, kind: probe, inputs: {model: repr-hole-world-1200-64}, config: *probe}
+  - {name: pol-hole-world-1200-64-mem-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-1200-64},
+     config: {<<: *policy, shaping: 100.0, with_hole_estimate: true, hole_memory: true}}
+  - {name: eval-hole-world-1200-64-mem-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-1200-64-mem-shape100-s0}, config: *eval, runtime: *workers}
 
   # --- next (not run yet): the merged data trained twice as long (8 epochs: repr-hole-dagger1 spread repr-hole's
   # gradient steps over twice the frames and lost 0.6-3 mm on the probe's states), and round 2: the round-1
