@@ -363,6 +363,17 @@ stages:
   - {name: eval-hole-world-128-mem-shape100-s2, kind: eval, inputs: {policy: pol-hole-world-128-mem-shape100-s2},
      config: *eval, runtime: *workers}
 
+  # --- next (not run yet): what z itself gives the 128 px policy: the raw proprioception beside z and the
+  # estimate, then the same without z (the policy sees the robot's own kinematics and the remembered estimate)
+  - {name: pol-hole-world-128-mem-prop-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true}}
+  - {name: eval-hole-world-128-mem-prop-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-prop-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-noz-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, without_z: true}}
+  - {name: eval-hole-world-128-mem-noz-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-noz-shape100-s0}, config: *eval, runtime: *workers}
+
   # --- next (not run yet): the 128 px row's control for the resolution: the same 1,200 placements (the same
   # episodes of the same seed) at 64 px, the same head, epochs and policy, so that the image size is the only
   # change between its rows and the 128 px ones

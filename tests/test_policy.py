@@ -818,6 +818,41 @@ def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(en
         train_policy(None, tmp_path / "q", _tiny(with_hole_estimate=True), progress=False)
 
 
+def test_without_z_keeps_only_what_goes_beside_z(hole_encoder_dir, tmp_path):
+    """--without-z: the features are the proprioception and the hole estimate alone, the same numbers as the
+    last 16 of the features with z; the loaded policy rebuilds them; leaving z out with nothing beside it, or
+    without an encoder, is refused by name; off, the policy's config (its fingerprint) is as before."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import EncoderFeatures, FeatureSpec, make_features
+
+    with pytest.raises(ValueError, match="--with-proprio.*--with-hole-estimate"):
+        EncoderFeatures(hole_encoder_dir, z=False)
+    with pytest.raises(ValueError, match="without_z"):
+        _tiny(without_z=True)
+    with pytest.raises(ValueError, match="without_z.*frozen encoder"):
+        train_policy(None, tmp_path / "q", _tiny(without_z=True, with_proprio=True), progress=False)
+    assert "without_z" not in _tiny().to_dict()
+    options = dict(proprio=True, hole_estimate=True)
+    full, bare = EncoderFeatures(hole_encoder_dir, **options), EncoderFeatures(hole_encoder_dir, z=False, **options)
+    assert (full.dim, bare.dim) == (16 + 13 + 3, 13 + 3) and bare.describe()["z"] is False
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        np.testing.assert_array_equal(bare(obs), full(obs)[16:])
+        config = _tiny(episodes=1, with_proprio=True, with_hole_estimate=True, without_z=True, eval_episodes=0)
+        assert config.to_dict()["without_z"] is True
+        train_policy(hole_encoder_dir, tmp_path / "p", config, progress=False)
+        loaded = load_policy(tmp_path / "p")
+        assert loaded.features.dim == 16 == loaded.policy.observation_space.shape[0]
+        # what a subprocess or grouped worker builds from the picklable spec
+        assert make_features(FeatureSpec(str(hole_encoder_dir), **config.feature_options())).dim == 16
+        mean, std = loaded.features.normalization
+        np.testing.assert_allclose(loaded.features(obs), np.clip((bare(obs) - mean) / std, -10, 10), rtol=1e-5,
+                                   atol=1e-5)
+    finally:
+        env.close()
+
+
 def test_a_world_frame_encoder_gives_the_policy_its_offset_from_the_tip(encoder_dir, tmp_path):
     """An encoder trained with hole_frame "world": the policy's hole estimate (and the probe's) is the head's world
     position minus the observed tip, by hand from the frozen head."""

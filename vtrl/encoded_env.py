@@ -240,14 +240,22 @@ class EncoderFeatures:
     frame's (:class:`HoleMemory`). The features then keep state per env: :meth:`batch` takes each
     observation's slot and whether it starts an episode, :meth:`reset_memory` starts a slot's episode. Calling
     the features on one observation (``features(obs)``) is refused then: it names no slot.
+
+    `z` (on by default): off, the features leave z itself out and keep only the parts beside it (the raw
+    proprioception and/or the hole estimate, which the encoder still computes from z): a control that says
+    what z's own dimensions add to, or cost, a policy that has the estimate.
     """
 
     kind = "encoder"
 
     def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
-                 hole_estimate: bool = False, hole_memory: bool = False):
+                 hole_estimate: bool = False, hole_memory: bool = False, z: bool = True):
         from vtmodels.train import FrozenEncoder
 
+        self.with_z = bool(z)
+        if not self.with_z and not (proprio or hole_estimate):
+            raise ValueError("features without z (without_z, --without-z) keep only what goes beside z: they need "
+                             "with_proprio (--with-proprio) or with_hole_estimate (--with-hole-estimate)")
         self.proprio = bool(proprio)
         self.hole_estimate = bool(hole_estimate)
         self.hole_memory = bool(hole_memory)
@@ -271,7 +279,8 @@ class EncoderFeatures:
             raise EncoderMismatchError("the policy's features take the encoder's hole estimate (with_hole_estimate, "
                                        "--with-hole-estimate) but this encoder has no hole head: train one with "
                                        "--hole-weight W (ModelConfig.hole_weight), or leave the option off")
-        self.dim = self.z_dim + (PROPRIO_SIZE if self.proprio else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
+        self.dim = (self.z_dim if self.with_z else 0) + (PROPRIO_SIZE if self.proprio else 0) + \
+            (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
         if normalization is not None:
@@ -323,6 +332,8 @@ class EncoderFeatures:
             if self.hole_estimate:  # the tip's own position, for a world-frame head
                 hole = self.encoder.model.hole_offset(zt, torch.from_numpy(proprio[:, :3]))
         z = zt.detach().cpu().numpy().astype(np.float32, copy=False)
+        if not self.with_z:
+            z = z[:, :0]
         if self.proprio:
             z = np.concatenate([z, proprio], axis=1)
         if hole is not None:
@@ -360,6 +371,8 @@ class EncoderFeatures:
             out["hole_estimate"] = True
         if self.hole_memory:
             out["hole_memory"] = True
+        if not self.with_z:
+            out["z"] = False
         return out
 
 
@@ -489,10 +502,11 @@ class FeatureSpec(NamedTuple):
     proprio: bool = False
     hole_estimate: bool = False
     hole_memory: bool = False
+    z: bool = True
 
 
 def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
-                  hole_memory: bool = False):
+                  hole_memory: bool = False, z: bool = True):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
     `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
     `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
@@ -506,9 +520,10 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
         return encoder
     if isinstance(encoder, tuple):
         spec = FeatureSpec(*encoder)
-        encoder, proprio, hole_estimate, hole_memory = spec.encoder, spec.proprio, spec.hole_estimate, spec.hole_memory
+        encoder, proprio, hole_estimate, hole_memory, z = (spec.encoder, spec.proprio, spec.hole_estimate,
+                                                           spec.hole_memory, spec.z)
     return EncoderFeatures(encoder, device, proprio=bool(proprio), hole_estimate=bool(hole_estimate),
-                           hole_memory=bool(hole_memory))
+                           hole_memory=bool(hole_memory), z=bool(z))
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

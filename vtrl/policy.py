@@ -162,6 +162,7 @@ class PolicyConfig:
     with_proprio: bool = False  # a frozen encoder: the policy sees z and the raw proprioception
     with_hole_estimate: bool = False  # a frozen encoder with a hole head: the policy also sees its hole estimate
     hole_memory: bool = False  # with_hole_estimate: that estimate remembered over the episode (HoleMemory)
+    without_z: bool = False  # a frozen encoder: the policy sees only what goes beside z (proprio, hole estimate)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -200,6 +201,11 @@ class PolicyConfig:
         if self.hole_memory and not self.with_hole_estimate:
             raise ValueError("hole_memory (--hole-memory) remembers the encoder's hole estimate over the episode: "
                              "it needs with_hole_estimate (--with-hole-estimate) too")
+        if not isinstance(self.without_z, bool):
+            raise ValueError(f"without_z must be true or false, got {self.without_z!r}")
+        if self.without_z and not (self.with_proprio or self.with_hole_estimate):
+            raise ValueError("without_z (--without-z) leaves z out and keeps what goes beside it: it needs "
+                             "with_proprio (--with-proprio) or with_hole_estimate (--with-hole-estimate)")
         if not isinstance(self.completion_credit, bool):
             raise ValueError(f"completion_credit must be true or false, got {self.completion_credit!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
@@ -247,7 +253,7 @@ class PolicyConfig:
     def feature_options(self) -> dict[str, bool]:
         """The encoder feature options, as EncoderFeatures / make_features / FeatureSpec name them."""
         return {"proprio": self.with_proprio, "hole_estimate": self.with_hole_estimate,
-                "hole_memory": self.hole_memory}
+                "hole_memory": self.hole_memory, "z": not self.without_z}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -271,6 +277,8 @@ class PolicyConfig:
             d.pop("with_hole_estimate")
         if not d["hole_memory"]:
             d.pop("hole_memory")
+        if not d["without_z"]:
+            d.pop("without_z")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
@@ -873,6 +881,9 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         raise ValueError("privileged_without applies to --encoder none (the privileged state) only")
     if config.hole_noise_mm and (enc_dir is not None or is_end_to_end(encoder)):
         raise ValueError("hole_noise_mm applies to --encoder none (the privileged state) only")
+    if config.without_z and enc_dir is None:
+        raise ValueError("without_z (--without-z) applies to a frozen encoder: the privileged state and the "
+                         "end-to-end baseline have no z")
     if config.with_proprio and enc_dir is None:
         raise ValueError("with_proprio (--with-proprio) applies to a frozen encoder: the privileged state and the "
                          "end-to-end baseline see the proprioception already")
