@@ -51,6 +51,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from pipelines import SHIPPED_SPECS
 from pipelines import stages as st
 from pipelines.stages import Artifact, SpecError, StageContext
 
@@ -111,8 +112,7 @@ def find_spec(text: str) -> Path:
             for ext in (".yaml", ".yml"):
                 if (folder / f"{text}{ext}").is_file():
                     return folder / f"{text}{ext}"
-    shipped = sorted(p.stem for p in Path(__file__).resolve().parent.glob("*.yaml"))
-    raise SpecError(f"no spec file {text!r}; give a path to a YAML file or one of: {', '.join(shipped)}")
+    raise SpecError(f"no spec file {text!r}; give a path to a YAML file or one of: {', '.join(SHIPPED_SPECS)}")
 
 
 def parse_set(item: str) -> tuple[list[str], Any]:

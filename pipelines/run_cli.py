@@ -12,7 +12,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-SHIPPED_SPECS = tuple(sorted(p.stem for p in Path(__file__).resolve().parent.glob("*.yaml")))
+from pipelines import SHIPPED_SPECS
 
 RUN_DESCRIPTION = """\
 Run a pipeline spec (pipelines/*.yaml) stage by stage: collect, label, validate, push, train-repr,
