@@ -329,7 +329,7 @@ stages:
   - {name: eval-hole-many-mem-shape100-s0, kind: eval, inputs: {policy: pol-hole-many-mem-shape100-s0}, config: *eval,
      runtime: *workers}
 
-  # --- 128 px, many placements, the world-frame head (results/insertion: run up to seed 1; seed 2 not yet): the
+  # --- 128 px, many placements, the world-frame head (results/insertion: three seeds run): the
   # diagnostic's 2.5 mm at 128 px from 1,000 placements is below the 5 mm where the privileged policy's search
   # still completes 52-76 %. 1,200 new placements (episodes 2000-3199 of seed 0, used by no other stage),
   # 3 epochs; policies with the remembered estimate over three seeds.
@@ -373,6 +373,12 @@ stages:
      config: {<<: *policy128, with_proprio: true, without_z: true}}
   - {name: eval-hole-world-128-mem-noz-shape100-s0, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-noz-shape100-s0}, config: *eval, runtime: *workers}
+  # why one seed in three: the hole head's error on the states each policy visits (seed 0 completes 20 / 50,
+  # seed 2 none), with probe-hole-world-128's error on fresh exploration beside them
+  - {name: probe-hole-world-128-onpolicy-s0, kind: probe,
+     inputs: {model: repr-hole-world-128, policy: pol-hole-world-128-mem-shape100-s0}, config: *probe_on}
+  - {name: probe-hole-world-128-onpolicy-s2, kind: probe,
+     inputs: {model: repr-hole-world-128, policy: pol-hole-world-128-mem-shape100-s2}, config: *probe_on}
 
   # --- next (not run yet): the 128 px row's control for the resolution: the same 1,200 placements (the same
   # episodes of the same seed) at 64 px, the same head, epochs and policy, so that the image size is the only
