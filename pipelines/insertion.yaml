@@ -373,6 +373,17 @@ stages:
      config: {<<: *policy128, with_proprio: true, without_z: true}}
   - {name: eval-hole-world-128-mem-noz-shape100-s0, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-noz-shape100-s0}, config: *eval, runtime: *workers}
+  # the F/T window's mean beside them (--with-ft: the privileged state's force_torque_mean part, from the robot's
+  # own wrist sensor): the privileged state with a 5 mm hole error completes 76 % and has the forces its search
+  # acts on as 6 numbers; these policies have them only inside z. One change from the -prop- and -noz- rows.
+  - {name: pol-hole-world-128-mem-noz-ft-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, without_z: true}}
+  - {name: eval-hole-world-128-mem-noz-ft-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-noz-ft-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-prop-ft-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true}}
+  - {name: eval-hole-world-128-mem-prop-ft-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-prop-ft-shape100-s0}, config: *eval, runtime: *workers}
   # why one seed in three: the hole head's error on the states each policy visits (seed 0 completes 20 / 50,
   # seed 2 none), with probe-hole-world-128's error on fresh exploration beside them
   - {name: probe-hole-world-128-onpolicy-s0, kind: probe,

@@ -74,7 +74,7 @@ def cmd_train_policy(args) -> dict[str, Any]:
         log_std_init=args.log_std_init, reward_scale=args.reward_scale, z_norm_steps=args.z_norm_steps,
         completion_credit=args.completion_credit, hole_noise_mm=args.hole_noise_mm, box_range_mm=args.box_range_mm,
         with_proprio=args.with_proprio, with_hole_estimate=args.with_hole_estimate, shaping=args.shaping,
-        hole_memory=args.hole_memory, without_z=args.without_z,
+        hole_memory=args.hole_memory, without_z=args.without_z, with_ft=args.with_ft,
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
@@ -228,8 +228,11 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="with --with-hole-estimate: that estimate remembered over the episode - the mean, over the "
                         "episode's frames so far without F/T contact, of where the estimate puts the hole in the "
                         "world (tip + offset), minus the tip's current position")
+    p.add_argument("--with-ft", action="store_true",
+                   help="with a frozen encoder: the policy also sees the mean of the F/T window (6 numbers, the "
+                        "wrist sensor's force and torque) beside z, standardized with it")
     p.add_argument("--without-z", action="store_true",
-                   help="with --with-proprio and/or --with-hole-estimate: the policy sees only those, not z itself "
+                   help="with --with-proprio, --with-ft and/or --with-hole-estimate: the policy sees only those, not z itself "
                         "(a control: what z's own dimensions add to a policy that has the estimate)")
     p.add_argument("--hole-noise-mm", type=number, default=0.0, metavar="MM",
                    help="with --encoder none: the hole's position is known to within an error drawn per episode, "

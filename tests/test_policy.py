@@ -853,6 +853,51 @@ def test_without_z_keeps_only_what_goes_beside_z(hole_encoder_dir, tmp_path):
         env.close()
 
 
+def test_with_ft_puts_the_ft_windows_mean_between_the_proprioception_and_the_hole_estimate(hole_encoder_dir, tmp_path):
+    """--with-ft: the features hold the F/T window's mean (6) after z and the proprioception and before the hole
+    estimate, by hand from the observation's window; a policy with it (and without z) trains, and the loaded
+    policy rebuilds the same 22 features; the privileged state refuses it by name; off, the config is as before."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import EncoderFeatures, FeatureSpec, make_features
+
+    assert "with_ft" not in _tiny().to_dict()
+    with pytest.raises(ValueError, match="with_ft must be true or false"):
+        _tiny(with_ft=1)
+    with pytest.raises(ValueError, match="with_ft.*frozen encoder"):
+        train_policy(None, tmp_path / "q", _tiny(with_ft=True), progress=False)
+    plain = EncoderFeatures(hole_encoder_dir, proprio=True, hole_estimate=True)
+    with_ft = EncoderFeatures(hole_encoder_dir, proprio=True, hole_estimate=True, ft=True)
+    only_ft = EncoderFeatures(hole_encoder_dir, z=False, ft=True)
+    assert (plain.dim, with_ft.dim, only_ft.dim) == (16 + 13 + 3, 16 + 13 + 6 + 3, 6)
+    assert with_ft.describe()["ft_mean"] is True and "ft_mean" not in plain.describe()
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        for _ in range(3):
+            obs, *_ = env.step(np.array([0.0, 0.0, -0.01]))
+        window = np.asarray(obs["ft"], np.float64)
+        by_hand = window.sum(axis=0) / window.shape[0]
+        assert window.shape == (32, 6) and np.abs(by_hand).max() > 0.01  # the peg's weight at least
+        a, b = plain(obs), with_ft(obs)
+        np.testing.assert_array_equal(b[:29], a[:29])  # z and the proprioception
+        np.testing.assert_allclose(b[29:35], by_hand, rtol=1e-5, atol=1e-6)
+        np.testing.assert_array_equal(b[35:], a[29:])  # the hole estimate, last
+        np.testing.assert_allclose(only_ft(obs), by_hand, rtol=1e-5, atol=1e-6)
+        config = _tiny(episodes=1, with_proprio=True, with_hole_estimate=True, with_ft=True, without_z=True,
+                       eval_episodes=0)
+        assert config.to_dict()["with_ft"] is True
+        train_policy(hole_encoder_dir, tmp_path / "p", config, progress=False)
+        loaded = load_policy(tmp_path / "p")
+        assert loaded.features.dim == 22 == loaded.policy.observation_space.shape[0]
+        assert make_features(FeatureSpec(str(hole_encoder_dir), **config.feature_options())).dim == 22
+        mean, std = loaded.features.normalization
+        bare = EncoderFeatures(hole_encoder_dir, z=False, proprio=True, hole_estimate=True, ft=True)
+        np.testing.assert_allclose(loaded.features(obs), np.clip((bare(obs) - mean) / std, -10, 10), rtol=1e-5,
+                                   atol=1e-5)
+    finally:
+        env.close()
+
+
 def test_a_world_frame_encoder_gives_the_policy_its_offset_from_the_tip(encoder_dir, tmp_path):
     """An encoder trained with hole_frame "world": the policy's hole estimate (and the probe's) is the head's world
     position minus the observed tip, by hand from the frozen head."""

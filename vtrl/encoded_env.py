@@ -127,6 +127,7 @@ def as_encoder_batches(observations: list[dict], modalities) -> dict:
 NORMALIZATION_FILE = "z_normalization.json"
 PROPRIO_SIZE = 13  # the cell's proprio observation (vtdata.cell.env.PROPRIO_DIM)
 HOLE_ESTIMATE_SIZE = 3  # EncoderFeatures(hole_estimate=True): the hole head's offset (x, y, z)
+FT_MEAN_SIZE = 6  # EncoderFeatures(ft=True): the mean of the F/T window (force N, torque N m)
 Z_CLIP = 10.0
 
 
@@ -241,22 +242,31 @@ class EncoderFeatures:
     observation's slot and whether it starts an episode, :meth:`reset_memory` starts a slot's episode. Calling
     the features on one observation (``features(obs)``) is refused then: it names no slot.
 
+    `ft` (vt's option, off by default): the features also hold the mean of the frame's F/T window (6: force
+    and torque, the robot's own wrist sensor, as the privileged state's ``force_torque_mean`` part), after
+    the proprioception and before the hole estimate, standardized with the rest. z encodes the F/T window
+    among its 128 dimensions; this gives the policy the contact forces its haptic search acts on directly.
+
     `z` (on by default): off, the features leave z itself out and keep only the parts beside it (the raw
-    proprioception and/or the hole estimate, which the encoder still computes from z): a control that says
-    what z's own dimensions add to, or cost, a policy that has the estimate.
+    proprioception, the F/T mean and/or the hole estimate, which the encoder still computes from z): a
+    control that says what z's own dimensions add to, or cost, a policy that has the estimate.
+
+    The order of the parts: z, proprioception, F/T mean, hole estimate (those that are on).
     """
 
     kind = "encoder"
 
     def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
-                 hole_estimate: bool = False, hole_memory: bool = False, z: bool = True):
+                 hole_estimate: bool = False, hole_memory: bool = False, z: bool = True, ft: bool = False):
         from vtmodels.train import FrozenEncoder
 
         self.with_z = bool(z)
-        if not self.with_z and not (proprio or hole_estimate):
+        if not self.with_z and not (proprio or hole_estimate or ft):
             raise ValueError("features without z (without_z, --without-z) keep only what goes beside z: they need "
-                             "with_proprio (--with-proprio) or with_hole_estimate (--with-hole-estimate)")
+                             "with_proprio (--with-proprio), with_ft (--with-ft) or with_hole_estimate "
+                             "(--with-hole-estimate)")
         self.proprio = bool(proprio)
+        self.ft = bool(ft)
         self.hole_estimate = bool(hole_estimate)
         self.hole_memory = bool(hole_memory)
         if self.hole_memory and not self.hole_estimate:
@@ -280,7 +290,7 @@ class EncoderFeatures:
                                        "--with-hole-estimate) but this encoder has no hole head: train one with "
                                        "--hole-weight W (ModelConfig.hole_weight), or leave the option off")
         self.dim = (self.z_dim if self.with_z else 0) + (PROPRIO_SIZE if self.proprio else 0) + \
-            (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
+            (FT_MEAN_SIZE if self.ft else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
         if normalization is not None:
@@ -302,6 +312,8 @@ class EncoderFeatures:
             needs.setdefault("proprio", "the tip's position for the hole estimate (with_hole_estimate)")
         if self.hole_memory:
             needs["ft"] = "the F/T window for the hole memory's contact gate (hole_memory, --hole-memory)"
+        if self.ft:
+            needs["ft"] = "the F/T window's mean (with_ft, --with-ft)"
         for key, what in needs.items():
             if not isinstance(space, gym.spaces.Dict) or key not in space.spaces:
                 raise EncoderMismatchError(f"the policy's features take {what} but {where} has no {key} observation: "
@@ -336,6 +348,9 @@ class EncoderFeatures:
             z = z[:, :0]
         if self.proprio:
             z = np.concatenate([z, proprio], axis=1)
+        if self.ft:
+            ft = np.stack([np.asarray(o["ft"], np.float32).reshape(-1, 6).mean(axis=0) for o in observations])
+            z = np.concatenate([z, ft], axis=1)
         if hole is not None:
             hole = hole.detach().cpu().numpy().astype(np.float32, copy=False)
             if self.memory is not None:
@@ -371,6 +386,8 @@ class EncoderFeatures:
             out["hole_estimate"] = True
         if self.hole_memory:
             out["hole_memory"] = True
+        if self.ft:
+            out["ft_mean"] = True
         if not self.with_z:
             out["z"] = False
         return out
@@ -503,10 +520,11 @@ class FeatureSpec(NamedTuple):
     hole_estimate: bool = False
     hole_memory: bool = False
     z: bool = True
+    ft: bool = False
 
 
 def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
-                  hole_memory: bool = False, z: bool = True):
+                  hole_memory: bool = False, z: bool = True, ft: bool = False):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
     `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
     `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
@@ -520,10 +538,10 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
         return encoder
     if isinstance(encoder, tuple):
         spec = FeatureSpec(*encoder)
-        encoder, proprio, hole_estimate, hole_memory, z = (spec.encoder, spec.proprio, spec.hole_estimate,
-                                                           spec.hole_memory, spec.z)
+        encoder, proprio, hole_estimate, hole_memory, z, ft = (spec.encoder, spec.proprio, spec.hole_estimate,
+                                                               spec.hole_memory, spec.z, spec.ft)
     return EncoderFeatures(encoder, device, proprio=bool(proprio), hole_estimate=bool(hole_estimate),
-                           hole_memory=bool(hole_memory), z=bool(z))
+                           hole_memory=bool(hole_memory), z=bool(z), ft=bool(ft))
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

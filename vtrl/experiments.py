@@ -301,7 +301,7 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
 # Policy options that make an arm a different experiment (not another seed of the same one), with the value
 # that means "off": an arm's options are those of its policy config that differ from it.
 POLICY_OPTIONS_OFF = {"hole_noise_mm": 0.0, "box_range_mm": None, "shaping": 0.0, "with_proprio": False,
-                      "with_hole_estimate": False, "hole_memory": False, "without_z": False,
+                      "with_hole_estimate": False, "hole_memory": False, "without_z": False, "with_ft": False,
                       "log_std_init": -0.5, "completion_credit": True, "privileged_without": []}
 SWEEP_KEYS = ("hole_noise_mm", "box_range_mm")
 
@@ -330,6 +330,8 @@ def _options_text(options: dict) -> str:
         parts.append("z + proprioception")
     if options.get("with_hole_estimate"):
         parts.append("z + its hole estimate" + (" remembered over the episode" if options.get("hole_memory") else ""))
+    if options.get("with_ft"):
+        parts.append("z + the F/T window's mean")
     if options.get("without_z"):
         parts.append("without z itself")
     if "log_std_init" in options:

@@ -163,6 +163,7 @@ class PolicyConfig:
     with_hole_estimate: bool = False  # a frozen encoder with a hole head: the policy also sees its hole estimate
     hole_memory: bool = False  # with_hole_estimate: that estimate remembered over the episode (HoleMemory)
     without_z: bool = False  # a frozen encoder: the policy sees only what goes beside z (proprio, hole estimate)
+    with_ft: bool = False  # a frozen encoder: the policy also sees the F/T window's mean (6 numbers)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -203,9 +204,12 @@ class PolicyConfig:
                              "it needs with_hole_estimate (--with-hole-estimate) too")
         if not isinstance(self.without_z, bool):
             raise ValueError(f"without_z must be true or false, got {self.without_z!r}")
-        if self.without_z and not (self.with_proprio or self.with_hole_estimate):
+        if not isinstance(self.with_ft, bool):
+            raise ValueError(f"with_ft must be true or false, got {self.with_ft!r}")
+        if self.without_z and not (self.with_proprio or self.with_hole_estimate or self.with_ft):
             raise ValueError("without_z (--without-z) leaves z out and keeps what goes beside it: it needs "
-                             "with_proprio (--with-proprio) or with_hole_estimate (--with-hole-estimate)")
+                             "with_proprio (--with-proprio), with_ft (--with-ft) or with_hole_estimate "
+                             "(--with-hole-estimate)")
         if not isinstance(self.completion_credit, bool):
             raise ValueError(f"completion_credit must be true or false, got {self.completion_credit!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
@@ -253,7 +257,7 @@ class PolicyConfig:
     def feature_options(self) -> dict[str, bool]:
         """The encoder feature options, as EncoderFeatures / make_features / FeatureSpec name them."""
         return {"proprio": self.with_proprio, "hole_estimate": self.with_hole_estimate,
-                "hole_memory": self.hole_memory, "z": not self.without_z}
+                "hole_memory": self.hole_memory, "z": not self.without_z, "ft": self.with_ft}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -279,6 +283,8 @@ class PolicyConfig:
             d.pop("hole_memory")
         if not d["without_z"]:
             d.pop("without_z")
+        if not d["with_ft"]:
+            d.pop("with_ft")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
@@ -881,6 +887,9 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
         raise ValueError("privileged_without applies to --encoder none (the privileged state) only")
     if config.hole_noise_mm and (enc_dir is not None or is_end_to_end(encoder)):
         raise ValueError("hole_noise_mm applies to --encoder none (the privileged state) only")
+    if config.with_ft and enc_dir is None:
+        raise ValueError("with_ft (--with-ft) applies to a frozen encoder: the privileged state has the F/T mean "
+                         "already and the end-to-end baseline sees the F/T window")
     if config.without_z and enc_dir is None:
         raise ValueError("without_z (--without-z) applies to a frozen encoder: the privileged state and the "
                          "end-to-end baseline have no z")
