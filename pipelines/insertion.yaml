@@ -384,6 +384,12 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true}}
   - {name: eval-hole-world-128-mem-prop-ft-shape100-s0, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-prop-ft-shape100-s0}, config: *eval, runtime: *workers}
+  # the same 50 placements with the actions drawn (--stochastic): the policy without z completes 32 % of its last
+  # 100 training episodes and 6 / 50 deterministically
+  - {name: eval-hole-world-128-mem-noz-shape100-s0-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-noz-shape100-s0}, config: {<<: *eval, stochastic: true}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-shape100-s0-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-shape100-s0}, config: {<<: *eval, stochastic: true}, runtime: *workers}
   # why one seed in three: the hole head's error on the states each policy visits (seed 0 completes 20 / 50,
   # seed 2 none), with probe-hole-world-128's error on fresh exploration beside them
   - {name: probe-hole-world-128-onpolicy-s0, kind: probe,
