@@ -384,6 +384,23 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true}}
   - {name: eval-hole-world-128-mem-prop-ft-shape100-s0, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-prop-ft-shape100-s0}, config: *eval, runtime: *workers}
+  # their seeds 1 and 2 (the spread over three seeds the acceptance asks for)
+  - {name: pol-hole-world-128-mem-prop-ft-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, seed: 1}}
+  - {name: pol-hole-world-128-mem-prop-ft-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, seed: 2}}
+  - {name: eval-hole-world-128-mem-prop-ft-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-prop-ft-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: eval-hole-world-128-mem-prop-ft-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-prop-ft-shape100-s2}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-noz-ft-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, without_z: true, seed: 1}}
+  - {name: pol-hole-world-128-mem-noz-ft-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, without_z: true, seed: 2}}
+  - {name: eval-hole-world-128-mem-noz-ft-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-noz-ft-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: eval-hole-world-128-mem-noz-ft-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-noz-ft-shape100-s2}, config: *eval, runtime: *workers}
   # the same 50 placements with the actions drawn (--stochastic): the policy without z completes 32 % of its last
   # 100 training episodes and 6 / 50 deterministically
   - {name: eval-hole-world-128-mem-noz-shape100-s0-stochastic, kind: eval,
