@@ -402,7 +402,7 @@ stages:
   - {name: eval-hole-world-128-mem-noz-ft-shape100-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-noz-ft-shape100-s2}, config: *eval, runtime: *workers}
   # the same 50 placements with the actions drawn (--stochastic): the policy without z completes 32 % of its last
-  # 100 training episodes and 6 / 50 deterministically
+  # 50 training episodes and 6 / 50 deterministically
   - {name: eval-hole-world-128-mem-noz-shape100-s0-stochastic, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-noz-shape100-s0}, config: {<<: *eval, stochastic: true}, runtime: *workers}
   - {name: eval-hole-world-128-mem-shape100-s0-stochastic, kind: eval,
