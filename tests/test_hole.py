@@ -431,6 +431,20 @@ def test_compare_groups_seeds_and_sweeps_by_hand():
     assert [(v, m) for v, m, _ in ranges["none (privileged state)"]] == [(0.0, 1.0), (999.0, pytest.approx(0.9))]
 
 
+def test_compare_names_the_parts_a_policy_sees_with_and_without_z():
+    """An arm's options text: the parts beside z read "z + ..."; without z they are all the policy sees, so they
+    are named alone; the F/T mean is named; options that are off (the config's defaults) are not."""
+    from vtrl.experiments import _options_text, policy_options
+
+    on = {"shaping": 100.0, "with_proprio": True, "with_hole_estimate": True, "hole_memory": True, "with_ft": True}
+    assert _options_text(policy_options(on)) == ("shaping 100, z + proprioception, z + its hole estimate remembered "
+                                                 "over the episode, z + the F/T window's mean")
+    assert _options_text(policy_options({**on, "without_z": True})) == (
+        "shaping 100, proprioception, its hole estimate remembered over the episode, the F/T window's mean, "
+        "without z itself")
+    assert policy_options({"with_ft": False, "without_z": False, "seed": 3}) == {}
+
+
 def test_settled_collection_gives_every_completed_episode_its_hole_target(tmp_path):
     """A heuristic collection that stops at completion has no frame at the floor in contact (the tip is within
     the 2 mm tolerance when the cell ends the episode, before it touches the floor), so no hole target; with

@@ -326,12 +326,13 @@ def _options_text(options: dict) -> str:
     parts = []
     if options.get("shaping"):
         parts.append(f"shaping {options['shaping']:g}")
+    beside = "" if options.get("without_z") else "z + "  # without z, the parts are all the policy sees
     if options.get("with_proprio"):
-        parts.append("z + proprioception")
+        parts.append(beside + "proprioception")
     if options.get("with_hole_estimate"):
-        parts.append("z + its hole estimate" + (" remembered over the episode" if options.get("hole_memory") else ""))
+        parts.append(beside + "its hole estimate" + (" remembered over the episode" if options.get("hole_memory") else ""))
     if options.get("with_ft"):
-        parts.append("z + the F/T window's mean")
+        parts.append(beside + "the F/T window's mean")
     if options.get("without_z"):
         parts.append("without z itself")
     if "log_std_init" in options:
