@@ -818,12 +818,26 @@ def test_with_hole_estimate_ends_the_features_with_the_encoders_own_hole_head(en
         train_policy(None, tmp_path / "q", _tiny(with_hole_estimate=True), progress=False)
 
 
+def _trains_and_rebuilds_its_features(encoder_dir, out, config, obs, bare, dim):
+    """A policy trained with `config` on `encoder_dir`: the loaded policy, and the features a subprocess or
+    grouped worker builds from the picklable spec, have `dim` inputs; the loaded policy's features are `bare`'s
+    (the same parts, unnormalized) standardized with the policy's stored normalization."""
+    from vtrl.encoded_env import FeatureSpec, make_features
+
+    train_policy(encoder_dir, out, config, progress=False)
+    loaded = load_policy(out)
+    assert loaded.features.dim == dim == loaded.policy.observation_space.shape[0]
+    assert make_features(FeatureSpec(str(encoder_dir), **config.feature_options())).dim == dim
+    mean, std = loaded.features.normalization
+    np.testing.assert_allclose(loaded.features(obs), np.clip((bare(obs) - mean) / std, -10, 10), rtol=1e-5, atol=1e-5)
+
+
 def test_without_z_keeps_only_what_goes_beside_z(hole_encoder_dir, tmp_path):
     """--without-z: the features are the proprioception and the hole estimate alone, the same numbers as the
     last 16 of the features with z; the loaded policy rebuilds them; leaving z out with nothing beside it, or
     without an encoder, is refused by name; off, the policy's config (its fingerprint) is as before."""
     from vtdata.cell.env import PegInsertionEnv
-    from vtrl.encoded_env import EncoderFeatures, FeatureSpec, make_features
+    from vtrl.encoded_env import EncoderFeatures
 
     with pytest.raises(ValueError, match="--with-proprio.*--with-hole-estimate"):
         EncoderFeatures(hole_encoder_dir, z=False)
@@ -841,14 +855,7 @@ def test_without_z_keeps_only_what_goes_beside_z(hole_encoder_dir, tmp_path):
         np.testing.assert_array_equal(bare(obs), full(obs)[16:])
         config = _tiny(episodes=1, with_proprio=True, with_hole_estimate=True, without_z=True, eval_episodes=0)
         assert config.to_dict()["without_z"] is True
-        train_policy(hole_encoder_dir, tmp_path / "p", config, progress=False)
-        loaded = load_policy(tmp_path / "p")
-        assert loaded.features.dim == 16 == loaded.policy.observation_space.shape[0]
-        # what a subprocess or grouped worker builds from the picklable spec
-        assert make_features(FeatureSpec(str(hole_encoder_dir), **config.feature_options())).dim == 16
-        mean, std = loaded.features.normalization
-        np.testing.assert_allclose(loaded.features(obs), np.clip((bare(obs) - mean) / std, -10, 10), rtol=1e-5,
-                                   atol=1e-5)
+        _trains_and_rebuilds_its_features(hole_encoder_dir, tmp_path / "p", config, obs, bare, 16)
     finally:
         env.close()
 
@@ -858,7 +865,7 @@ def test_with_ft_puts_the_ft_windows_mean_between_the_proprioception_and_the_hol
     estimate, by hand from the observation's window; a policy with it (and without z) trains, and the loaded
     policy rebuilds the same 22 features; the privileged state refuses it by name; off, the config is as before."""
     from vtdata.cell.env import PegInsertionEnv
-    from vtrl.encoded_env import EncoderFeatures, FeatureSpec, make_features
+    from vtrl.encoded_env import EncoderFeatures
 
     assert "with_ft" not in _tiny().to_dict()
     with pytest.raises(ValueError, match="with_ft must be true or false"):
@@ -886,14 +893,8 @@ def test_with_ft_puts_the_ft_windows_mean_between_the_proprioception_and_the_hol
         config = _tiny(episodes=1, with_proprio=True, with_hole_estimate=True, with_ft=True, without_z=True,
                        eval_episodes=0)
         assert config.to_dict()["with_ft"] is True
-        train_policy(hole_encoder_dir, tmp_path / "p", config, progress=False)
-        loaded = load_policy(tmp_path / "p")
-        assert loaded.features.dim == 22 == loaded.policy.observation_space.shape[0]
-        assert make_features(FeatureSpec(str(hole_encoder_dir), **config.feature_options())).dim == 22
-        mean, std = loaded.features.normalization
         bare = EncoderFeatures(hole_encoder_dir, z=False, proprio=True, hole_estimate=True, ft=True)
-        np.testing.assert_allclose(loaded.features(obs), np.clip((bare(obs) - mean) / std, -10, 10), rtol=1e-5,
-                                   atol=1e-5)
+        _trains_and_rebuilds_its_features(hole_encoder_dir, tmp_path / "p", config, obs, bare, 22)
     finally:
         env.close()
 

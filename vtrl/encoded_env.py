@@ -338,6 +338,8 @@ class EncoderFeatures:
 
         proprio = np.stack([np.asarray(o["proprio"], np.float32) for o in observations]) \
             if self.proprio or self.hole_estimate else None
+        windows = np.stack([np.asarray(o["ft"]) for o in observations]) \
+            if self.ft or self.memory is not None else None  # (N, 32, 6): the F/T mean, the memory's contact gate
         with torch.no_grad():
             zt = self.encoder(as_encoder_batches(observations, self.modalities))
             hole = None
@@ -349,25 +351,24 @@ class EncoderFeatures:
         if self.proprio:
             z = np.concatenate([z, proprio], axis=1)
         if self.ft:
-            ft = np.stack([np.asarray(o["ft"], np.float32).reshape(-1, 6).mean(axis=0) for o in observations])
-            z = np.concatenate([z, ft], axis=1)
+            z = np.concatenate([z, windows.astype(np.float32, copy=False).mean(axis=1)], axis=1)
         if hole is not None:
             hole = hole.detach().cpu().numpy().astype(np.float32, copy=False)
             if self.memory is not None:
-                hole = self._remembered(observations, proprio[:, :3], hole, slots, starts, ended)
+                hole = self._remembered(windows, proprio[:, :3], hole, slots, starts, ended)
             z = np.concatenate([z, hole], axis=1)
         if self.normalization is not None:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
 
-    def _remembered(self, observations, tips, hole, slots, starts, ended) -> np.ndarray:
+    def _remembered(self, windows, tips, hole, slots, starts, ended) -> np.ndarray:
         from vtmodels.losses import TOUCH_SCALE_M
 
-        n = len(observations)
+        n = len(windows)
         slots = range(n) if slots is None else slots
         starts = [False] * n if starts is None else starts
-        free = ~ft_contacts(np.stack([np.asarray(o["ft"]) for o in observations]))
+        free = ~ft_contacts(windows)
         offsets = hole.astype(np.float64) * TOUCH_SCALE_M
         tips = tips.astype(np.float64)
         out = np.empty_like(hole)
