@@ -401,6 +401,21 @@ stages:
      inputs: {policy: pol-hole-world-128-mem-noz-ft-shape100-s1}, config: *eval, runtime: *workers}
   - {name: eval-hole-world-128-mem-noz-ft-shape100-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-noz-ft-shape100-s2}, config: *eval, runtime: *workers}
+  # z as its 8 leading principal components (--z-components 8, fitted on the random-action frames that
+  # standardize the features) beside the same parts: is it z's 128 inputs that cost the -prop-ft- policy half of
+  # what the -noz-ft- one completes, or what z says? One change from the -prop-ft- rows.
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-s2}, config: *eval, runtime: *workers}
   # the same 50 placements with the actions drawn (--stochastic): the policy without z completes 32 % of its last
   # 50 training episodes and 6 / 50 deterministically
   - {name: eval-hole-world-128-mem-noz-shape100-s0-stochastic, kind: eval,

@@ -75,6 +75,7 @@ def cmd_train_policy(args) -> dict[str, Any]:
         completion_credit=args.completion_credit, hole_noise_mm=args.hole_noise_mm, box_range_mm=args.box_range_mm,
         with_proprio=args.with_proprio, with_hole_estimate=args.with_hole_estimate, shaping=args.shaping,
         hole_memory=args.hole_memory, without_z=args.without_z, with_ft=args.with_ft,
+        z_components=args.z_components,
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
@@ -231,6 +232,10 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     p.add_argument("--with-ft", action="store_true",
                    help="with a frozen encoder: the policy also sees the mean of the F/T window (6 numbers, the "
                         "wrist sensor's force and torque) beside z, standardized with it")
+    p.add_argument("--z-components", type=non_negative_int, default=0, metavar="K",
+                   help="with a frozen encoder: the policy sees z's K leading principal components instead of all "
+                        "of z (fitted, with z's standardization, on the --z-norm-steps frames of random actions); "
+                        "0 (default): all of z")
     p.add_argument("--without-z", action="store_true",
                    help="with --with-proprio, --with-ft and/or --with-hole-estimate: the policy sees only those, not z itself "
                         "(a control: what z's own dimensions add to a policy that has the estimate)")

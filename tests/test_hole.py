@@ -433,7 +433,7 @@ def test_compare_groups_seeds_and_sweeps_by_hand():
 
 def test_compare_names_the_parts_a_policy_sees_with_and_without_z():
     """An arm's options text: the parts beside z read "z + ..."; without z they are all the policy sees, so they
-    are named alone; the F/T mean is named; options that are off (the config's defaults) are not."""
+    are named alone; the F/T mean and z's principal components are named; options that are off (the config's defaults) are not."""
     from vtrl.experiments import _options_text, policy_options
 
     on = {"shaping": 100.0, "with_proprio": True, "with_hole_estimate": True, "hole_memory": True, "with_ft": True}
@@ -442,7 +442,9 @@ def test_compare_names_the_parts_a_policy_sees_with_and_without_z():
     assert _options_text(policy_options({**on, "without_z": True})) == (
         "shaping 100, proprioception, its hole estimate remembered over the episode, the F/T window's mean, "
         "without z itself")
-    assert policy_options({"with_ft": False, "without_z": False, "seed": 3}) == {}
+    assert _options_text(policy_options({"with_ft": True, "z_components": 8})) == (
+        "z's 8 leading principal components, z + the F/T window's mean")
+    assert policy_options({"with_ft": False, "without_z": False, "z_components": 0, "seed": 3}) == {}
 
 
 def test_settled_collection_gives_every_completed_episode_its_hole_target(tmp_path):

@@ -294,7 +294,8 @@ def test_a_failing_env_in_a_grouped_worker_raises_its_error_and_close_does_not_h
     finally:
         started = time.perf_counter()
         venv.close()
-        assert time.perf_counter() - started < 10
+        # a hang would be forever; 30 s leaves room for a machine loaded by other work (10 s failed once so)
+        assert time.perf_counter() - started < 30
     assert not any(p.is_alive() for p in venv.processes)
 
 
@@ -895,6 +896,87 @@ def test_with_ft_puts_the_ft_windows_mean_between_the_proprioception_and_the_hol
         assert config.to_dict()["with_ft"] is True
         bare = EncoderFeatures(hole_encoder_dir, z=False, proprio=True, hole_estimate=True, ft=True)
         _trains_and_rebuilds_its_features(hole_encoder_dir, tmp_path / "p", config, obs, bare, 22)
+    finally:
+        env.close()
+
+
+def test_principal_components_recover_known_directions():
+    """Seven dimensions, each shifted and scaled differently: four copies of one signal s1, a second signal s2 and
+    its negative, and an independent one, plus a little noise. Standardized, s1 spreads along (1,1,1,1,0,0,0)/2
+    with variance 4 and s2 along (0,0,0,0,1,-1,0)/sqrt(2) with variance 2, of 7 in all: the two components are
+    those directions (s1's first, signed so its largest entry is positive), carry 4/7 and 2/7 of the variance,
+    and project a row onto 2 s1 and +-sqrt(2) s2; k out of range is refused."""
+    from vtrl.encoded_env import principal_components
+
+    rng = np.random.default_rng(0)
+    n = 4000
+    s1, s2, e = rng.normal(size=(3, n, 1))
+    x = np.concatenate([s1, s1, s1, s1, s2, -s2, e], axis=1) + rng.normal(0, 0.01, (n, 7))
+    z = np.arange(7) - 3.0 + x * np.array([2.0, 0.5, 1.0, 3.0, 0.2, 5.0, 1.5])
+    pc = principal_components(z, 2)
+    assert pc["vectors"].shape == (2, 7) and pc["mean"].shape == pc["std"].shape == (7,)
+    a = np.array([1, 1, 1, 1, 0, 0, 0]) / 2.0
+    b = np.array([0, 0, 0, 0, 1, -1, 0]) / np.sqrt(2.0)
+    assert pc["vectors"][0] @ a > 0.999  # positive: its largest entry is
+    assert abs(pc["vectors"][1] @ b) > 0.999
+    assert pc["vectors"][1][np.abs(pc["vectors"][1]).argmax()] > 0
+    np.testing.assert_allclose(pc["explained"], [4 / 7, 2 / 7], atol=0.01)
+    projected = ((z[:5] - pc["mean"]) / pc["std"]) @ pc["vectors"].T
+    np.testing.assert_allclose(projected[:, 0], 2 * s1[:5, 0], atol=0.1)
+    np.testing.assert_allclose(np.abs(projected[:, 1]), np.sqrt(2) * np.abs(s2[:5, 0]), atol=0.1)
+    for k in (0, 8, True, 1.5):
+        with pytest.raises(ValueError, match="k must be a whole number"):
+            principal_components(z, k)
+
+
+def test_z_components_give_the_policy_zs_leading_principal_components(hole_encoder_dir, tmp_path):
+    """--z-components K: the policy's features are z's K leading principal components (fitted on the random-action
+    frames that standardize the features, stored with that standardization) followed by the other parts; a
+    policy with it trains and the loaded policy, and a worker's spec, rebuild the same K + 16 features by hand
+    from the stored projection; options that do not fit are refused by name; off, the config is as before."""
+    import json
+
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import NORMALIZATION_FILE, EncoderFeatures, EncoderMismatchError, FeatureSpec, make_features
+    from vtrl.policy import ENCODER_DIR
+
+    assert "z_components" not in _tiny().to_dict()
+    with pytest.raises(ValueError, match="z_components must be a whole number"):
+        _tiny(z_components=-1)
+    with pytest.raises(ValueError, match="z_components.*without_z"):
+        _tiny(z_components=4, without_z=True, with_proprio=True)
+    with pytest.raises(ValueError, match="z_norm_steps"):
+        _tiny(z_components=4, z_norm_steps=0)
+    with pytest.raises(ValueError, match="z_components.*frozen encoder"):
+        train_policy(None, tmp_path / "q", _tiny(z_components=4), progress=False)
+    with pytest.raises(EncoderMismatchError, match="z_components.*17.*z_dim 16"):
+        EncoderFeatures(hole_encoder_dir, z_components=17)
+    features = EncoderFeatures(hole_encoder_dir, proprio=True, hole_estimate=True, z_components=4)
+    assert features.dim == 4 + 13 + 3 and features.describe()["z_components"] == 4
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+        with pytest.raises(ValueError, match="need their projection"):
+            features(obs)
+        config = _tiny(episodes=1, with_proprio=True, with_hole_estimate=True, z_components=4, eval_episodes=0)
+        assert config.to_dict()["z_components"] == 4
+        out = tmp_path / "p"
+        train_policy(hole_encoder_dir, out, config, progress=False)
+        stored = json.loads((out / ENCODER_DIR / NORMALIZATION_FILE).read_text())
+        proj = {k: np.asarray(v, np.float64) for k, v in stored["projection"].items()}
+        assert proj["vectors"].shape == (4, 16) and len(stored["mean"]) == 20
+        np.testing.assert_allclose(proj["vectors"] @ proj["vectors"].T, np.eye(4), atol=1e-5)
+        assert np.all(np.diff(proj["explained"]) <= 1e-7) and 0 < proj["explained"].sum() <= 1
+        full = EncoderFeatures(hole_encoder_dir, proprio=True, hole_estimate=True)(obs).astype(np.float64)
+        by_hand = np.concatenate([((full[:16] - proj["mean"]) / proj["std"]) @ proj["vectors"].T, full[16:]])
+        by_hand = np.clip((by_hand - np.asarray(stored["mean"])) / np.asarray(stored["std"]), -10, 10)
+        loaded = load_policy(out)
+        assert loaded.features.dim == 20 == loaded.policy.observation_space.shape[0]
+        np.testing.assert_allclose(loaded.features(obs), by_hand, rtol=1e-4, atol=1e-4)
+        worker = make_features(FeatureSpec(str(out / ENCODER_DIR), **config.feature_options()))
+        np.testing.assert_array_equal(worker(obs), loaded.features(obs))
+        with pytest.raises(ValueError, match="z_components=4"):  # the projected copy without the option
+            EncoderFeatures(out / ENCODER_DIR, proprio=True, hole_estimate=True)
     finally:
         env.close()
 

@@ -131,6 +131,28 @@ FT_MEAN_SIZE = 6  # EncoderFeatures(ft=True): the mean of the F/T window (force 
 Z_CLIP = 10.0
 
 
+def principal_components(z, k: int) -> dict[str, Any]:
+    """The `k` leading principal components of the rows of `z` ((N, D)), each dimension standardized first:
+    ``{"mean", "std"}`` (D,) (spreads floored at 1e-3), ``"vectors"`` (k, D) orthonormal, largest variance first,
+    each signed so that its entry of largest magnitude is positive (one answer for one data set), and
+    ``"explained"`` (k,): the share of the standardized variance each carries. Projecting a row:
+    ``((row - mean) / std) @ vectors.T``."""
+    z = np.asarray(z, np.float64)
+    if z.ndim != 2:
+        raise ValueError(f"principal_components takes an (N, D) array, got shape {z.shape}")
+    n, d = z.shape
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= min(n, d):
+        raise ValueError(f"principal_components: k must be a whole number in [1, min(N, D) = {min(n, d)}], got {k!r}")
+    mean = z.mean(axis=0)
+    std = np.maximum(z.std(axis=0), 1e-3)
+    _, s, vt = np.linalg.svd((z - mean) / std, full_matrices=False)
+    vectors = vt[:k]
+    vectors = vectors * np.sign(vectors[np.arange(k), np.abs(vectors).argmax(axis=1)])[:, None]
+    power = s ** 2
+    return {"mean": mean, "std": std, "vectors": vectors,
+            "explained": power[:k] / power.sum() if power.sum() > 0 else np.zeros(k)}
+
+
 def read_normalization(directory) -> dict | None:
     """The z standardization stored next to an encoder copy (``z_normalization.json``), or None."""
     import json
@@ -247,6 +269,12 @@ class EncoderFeatures:
     the proprioception and before the hole estimate, standardized with the rest. z encodes the F/T window
     among its 128 dimensions; this gives the policy the contact forces its haptic search acts on directly.
 
+    `z_components` (vt's option, 0 = off): z is replaced by its that many leading principal components
+    (:func:`principal_components`, fitted by the policy's training on the same random-action frames whose
+    features give the standardization, and stored with it as its ``"projection"``), so a policy sees a few
+    numbers of z instead of its z_dim beside the other parts. The projection is then part of the
+    normalization: :meth:`set_projection`, or the ``z_normalization.json`` of a policy's encoder copy.
+
     `z` (on by default): off, the features leave z itself out and keep only the parts beside it (the raw
     proprioception, the F/T mean and/or the hole estimate, which the encoder still computes from z): a
     control that says what z's own dimensions add to, or cost, a policy that has the estimate.
@@ -257,7 +285,8 @@ class EncoderFeatures:
     kind = "encoder"
 
     def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
-                 hole_estimate: bool = False, hole_memory: bool = False, z: bool = True, ft: bool = False):
+                 hole_estimate: bool = False, hole_memory: bool = False, z: bool = True, ft: bool = False,
+                 z_components: int = 0):
         from vtmodels.train import FrozenEncoder
 
         self.with_z = bool(z)
@@ -273,6 +302,12 @@ class EncoderFeatures:
             raise ValueError("hole_memory (--hole-memory) remembers the encoder's hole estimate: it needs "
                              "with_hole_estimate (--with-hole-estimate) too")
         self.memory = HoleMemory() if self.hole_memory else None
+        if isinstance(z_components, bool) or not isinstance(z_components, (int, np.integer)) or z_components < 0:
+            raise ValueError(f"z_components (--z-components) must be a whole number >= 0, got {z_components!r}")
+        self.z_components = int(z_components)
+        if self.z_components and not self.with_z:
+            raise ValueError("z_components (--z-components) projects z onto its leading principal components: it "
+                             "cannot go with without_z (--without-z), which leaves z out")
         if isinstance(encoder, (str, os.PathLike)):
             if normalization is None:
                 normalization = read_normalization(encoder)
@@ -289,12 +324,35 @@ class EncoderFeatures:
             raise EncoderMismatchError("the policy's features take the encoder's hole estimate (with_hole_estimate, "
                                        "--with-hole-estimate) but this encoder has no hole head: train one with "
                                        "--hole-weight W (ModelConfig.hole_weight), or leave the option off")
-        self.dim = (self.z_dim if self.with_z else 0) + (PROPRIO_SIZE if self.proprio else 0) + \
-            (FT_MEAN_SIZE if self.ft else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
+        if self.z_components > self.z_dim:
+            raise EncoderMismatchError(f"z_components (--z-components) {self.z_components} is more than this "
+                                       f"encoder's z_dim {self.z_dim}: choose at most {self.z_dim}")
+        self.dim = ((self.z_components or self.z_dim) if self.with_z else 0) + (PROPRIO_SIZE if self.proprio else 0) \
+            + (FT_MEAN_SIZE if self.ft else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
+        self.projection = None
         if normalization is not None:
+            if normalization.get("projection") is not None:
+                self.set_projection(normalization["projection"])
+            elif self.z_components:
+                raise ValueError(f"features with z_components {self.z_components} need their projection, and this "
+                                 f"normalization has none (a policy trained without --z-components?)")
             self.set_normalization(normalization["mean"], normalization["std"])
+
+    def set_projection(self, projection: dict) -> None:
+        """z's principal components (:func:`principal_components`' mean, std and vectors) for z_components."""
+        vectors = np.asarray(projection["vectors"], np.float32)
+        if not self.z_components:
+            raise ValueError(f"this normalization projects z onto {len(vectors)} principal components: build the "
+                             f"features with z_components={len(vectors)} (the policy's --z-components)")
+        mean = np.asarray(projection["mean"], np.float32).reshape(-1)
+        std = np.asarray(projection["std"], np.float32).reshape(-1)
+        if vectors.shape != (self.z_components, self.z_dim) or mean.shape != (self.z_dim,) \
+                or std.shape != (self.z_dim,) or not np.all(std > 0):
+            raise ValueError(f"z's projection must be {self.z_components} vectors of {self.z_dim} with {self.z_dim} "
+                             f"means and positive spreads, got {vectors.shape}, {mean.shape} / {std.shape}")
+        self.projection = (mean, std, vectors)
 
     def set_normalization(self, mean, std) -> None:
         mean = np.asarray(mean, np.float32).reshape(-1)
@@ -330,10 +388,12 @@ class EncoderFeatures:
         if self.memory is not None:
             self.memory.start(slot)
 
-    def batch(self, observations: list[dict], slots=None, starts=None, ended: bool = False) -> np.ndarray:
-        """z of several observations, encoded as one batch: (len(observations), z_dim). With hole_memory:
+    def batch(self, observations: list[dict], slots=None, starts=None, ended: bool = False,
+              raw: bool = False) -> np.ndarray:
+        """z of several observations, encoded as one batch: (len(observations), dim). With hole_memory:
         `slots` are the observations' envs (default 0, 1, ...), `starts` whether each is an episode's first
-        (default none), `ended` that they are terminal observations (HoleMemory.update)."""
+        (default none), `ended` that they are terminal observations (HoleMemory.update). `raw`: the parts
+        unstandardized and z whole (not projected): what the normalization (and the projection) is fitted on."""
         import torch
 
         proprio = np.stack([np.asarray(o["proprio"], np.float32) for o in observations]) \
@@ -348,6 +408,12 @@ class EncoderFeatures:
         z = zt.detach().cpu().numpy().astype(np.float32, copy=False)
         if not self.with_z:
             z = z[:, :0]
+        elif self.z_components and not raw:
+            if self.projection is None:
+                raise ValueError(f"features with z_components {self.z_components} need their projection "
+                                 f"(set_projection; a policy's training fits it with its z normalization)")
+            mean, std, vectors = self.projection
+            z = (((z - mean) / std) @ vectors.T).astype(np.float32, copy=False)
         if self.proprio:
             z = np.concatenate([z, proprio], axis=1)
         if self.ft:
@@ -357,7 +423,7 @@ class EncoderFeatures:
             if self.memory is not None:
                 hole = self._remembered(windows, proprio[:, :3], hole, slots, starts, ended)
             z = np.concatenate([z, hole], axis=1)
-        if self.normalization is not None:
+        if self.normalization is not None and not raw:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
@@ -391,6 +457,8 @@ class EncoderFeatures:
             out["ft_mean"] = True
         if not self.with_z:
             out["z"] = False
+        if self.z_components:
+            out["z_components"] = self.z_components
         return out
 
 
@@ -522,10 +590,11 @@ class FeatureSpec(NamedTuple):
     hole_memory: bool = False
     z: bool = True
     ft: bool = False
+    z_components: int = 0
 
 
 def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
-                  hole_memory: bool = False, z: bool = True, ft: bool = False):
+                  hole_memory: bool = False, z: bool = True, ft: bool = False, z_components: int = 0):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
     `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
     `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
@@ -539,10 +608,9 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
         return encoder
     if isinstance(encoder, tuple):
         spec = FeatureSpec(*encoder)
-        encoder, proprio, hole_estimate, hole_memory, z, ft = (spec.encoder, spec.proprio, spec.hole_estimate,
-                                                               spec.hole_memory, spec.z, spec.ft)
+        encoder, proprio, hole_estimate, hole_memory, z, ft, z_components = spec
     return EncoderFeatures(encoder, device, proprio=bool(proprio), hole_estimate=bool(hole_estimate),
-                           hole_memory=bool(hole_memory), z=bool(z), ft=bool(ft))
+                           hole_memory=bool(hole_memory), z=bool(z), ft=bool(ft), z_components=int(z_components))
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

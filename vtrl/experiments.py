@@ -302,6 +302,7 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
 # that means "off": an arm's options are those of its policy config that differ from it.
 POLICY_OPTIONS_OFF = {"hole_noise_mm": 0.0, "box_range_mm": None, "shaping": 0.0, "with_proprio": False,
                       "with_hole_estimate": False, "hole_memory": False, "without_z": False, "with_ft": False,
+                      "z_components": 0,
                       "log_std_init": -0.5, "completion_credit": True, "privileged_without": []}
 SWEEP_KEYS = ("hole_noise_mm", "box_range_mm")
 
@@ -326,6 +327,8 @@ def _options_text(options: dict) -> str:
     parts = []
     if options.get("shaping"):
         parts.append(f"shaping {options['shaping']:g}")
+    if options.get("z_components"):
+        parts.append(f"z's {options['z_components']} leading principal components")
     beside = "" if options.get("without_z") else "z + "  # without z, the parts are all the policy sees
     if options.get("with_proprio"):
         parts.append(beside + "proprioception")

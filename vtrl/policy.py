@@ -164,6 +164,7 @@ class PolicyConfig:
     hole_memory: bool = False  # with_hole_estimate: that estimate remembered over the episode (HoleMemory)
     without_z: bool = False  # a frozen encoder: the policy sees only what goes beside z (proprio, hole estimate)
     with_ft: bool = False  # a frozen encoder: the policy also sees the F/T window's mean (6 numbers)
+    z_components: int = 0  # a frozen encoder: the policy sees z's this many leading principal components (0: all z)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -182,7 +183,7 @@ class PolicyConfig:
         for name, low in (("episodes", 1), ("seed", 0), ("envs", 1), ("max_steps", 1), ("image_size", 16),
                           ("steps_per_update", 2), ("batch_size", 2), ("n_critic_updates", 1),
                           ("cg_max_steps", 1), ("z_norm_steps", 0), ("eval_every", 0), ("eval_episodes", 0),
-                          ("eval_seed", 0),
+                          ("eval_seed", 0), ("z_components", 0),
                           ("threads", 1)):
             _whole(name, getattr(self, name), low)
         object.__setattr__(self, "net_arch", tuple(int(n) for n in self.net_arch))
@@ -210,6 +211,13 @@ class PolicyConfig:
             raise ValueError("without_z (--without-z) leaves z out and keeps what goes beside it: it needs "
                              "with_proprio (--with-proprio), with_ft (--with-ft) or with_hole_estimate "
                              "(--with-hole-estimate)")
+        if self.z_components and self.without_z:
+            raise ValueError("z_components (--z-components) projects z onto its leading principal components: it "
+                             "cannot go with without_z (--without-z), which leaves z out")
+        if self.z_components and self.z_components > self.z_norm_steps:
+            raise ValueError(f"z_components (--z-components) {self.z_components} are fitted on the z_norm_steps "
+                             f"(--z-norm-steps) frames of random actions, {self.z_norm_steps} here: use at least "
+                             f"as many steps as components (the default, 1000), or no components")
         if not isinstance(self.completion_credit, bool):
             raise ValueError(f"completion_credit must be true or false, got {self.completion_credit!r}")
         if not self.net_arch or any(n < 1 for n in self.net_arch):
@@ -254,10 +262,11 @@ class PolicyConfig:
         return {"peg": self.peg, "image_size": self.image_size, "max_steps": self.max_steps,
                 "clearance_mm": self.clearance_mm, **self.sensor_options(), **self.placement_options()}
 
-    def feature_options(self) -> dict[str, bool]:
+    def feature_options(self) -> dict[str, Any]:
         """The encoder feature options, as EncoderFeatures / make_features / FeatureSpec name them."""
         return {"proprio": self.with_proprio, "hole_estimate": self.with_hole_estimate,
-                "hole_memory": self.hole_memory, "z": not self.without_z, "ft": self.with_ft}
+                "hole_memory": self.hole_memory, "z": not self.without_z, "ft": self.with_ft,
+                "z_components": self.z_components}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -285,6 +294,8 @@ class PolicyConfig:
             d.pop("without_z")
         if not d["with_ft"]:
             d.pop("with_ft")
+        if not d["z_components"]:
+            d.pop("z_components")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
@@ -435,30 +446,38 @@ def encoder_identity(directory: Path, reference: str | None = None) -> dict[str,
 
 
 def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[str, Any]:
-    """Per-dimension mean and spread of raw z over `steps` steps of uniformly random actions in `env` (a bare
-    cell), episodes reset with ``episode_seeds(seed + 7919, k)``; spreads are floored at 1e-3."""
+    """Per-dimension mean and spread of the raw features over `steps` steps of uniformly random actions in `env`
+    (a bare cell), episodes reset with ``episode_seeds(seed + 7919, k)``; spreads are floored at 1e-3. With
+    ``features.z_components``: z's leading principal components on the same frames (``"projection"``:
+    :func:`principal_components`), and the mean and spread of the features with z projected."""
     from vtdata.seeding import episode_seeds
 
-    saved, features.normalization = features.normalization, None
+    from .encoded_env import principal_components
+
     rng = np.random.default_rng([int(seed), 7919])
     zs, episode, start = [], 0, True
-    try:
-        obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
-        for _ in range(steps):
-            zs.append(features.batch([obs], [STATS_SLOT], [start])[0])
-            start = False
-            obs, _r, terminated, truncated, _info = env.step(rng.uniform(-1.0, 1.0, 3) * env.config.max_displacement)
-            if terminated or truncated:
-                episode += 1
-                start = True
-                obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
-    finally:
-        features.normalization = saved
+    obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
+    for _ in range(steps):
+        zs.append(features.batch([obs], [STATS_SLOT], [start], raw=True)[0])
+        start = False
+        obs, _r, terminated, truncated, _info = env.step(rng.uniform(-1.0, 1.0, 3) * env.config.max_displacement)
+        if terminated or truncated:
+            episode += 1
+            start = True
+            obs, _ = env.reset(seed=episode_seeds(seed + 7919, episode)[0])
     z = np.asarray(zs, np.float64)
-    return {"mean": z.mean(axis=0).astype(np.float32).tolist(),
-            "std": np.maximum(z.std(axis=0), 1e-3).astype(np.float32).tolist(),
-            "steps": int(steps), "episodes": episode + 1, "seed": int(seed),
-            "actions": "uniform in [-1, 1]^3 x max_displacement"}
+    projection = None
+    if features.z_components:
+        projection = principal_components(z[:, :features.z_dim], features.z_components)
+        projected = ((z[:, :features.z_dim] - projection["mean"]) / projection["std"]) @ projection["vectors"].T
+        z = np.concatenate([projected, z[:, features.z_dim:]], axis=1)
+    out = {"mean": z.mean(axis=0).astype(np.float32).tolist(),
+           "std": np.maximum(z.std(axis=0), 1e-3).astype(np.float32).tolist(),
+           "steps": int(steps), "episodes": episode + 1, "seed": int(seed),
+           "actions": "uniform in [-1, 1]^3 x max_displacement"}
+    if projection is not None:
+        out["projection"] = {k: np.asarray(v, np.float32).tolist() for k, v in projection.items()}
+    return out
 
 
 def _copy_encoder(src: Path, out: Path) -> None:
@@ -890,6 +909,9 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
     if config.with_ft and enc_dir is None:
         raise ValueError("with_ft (--with-ft) applies to a frozen encoder: the privileged state has the F/T mean "
                          "already and the end-to-end baseline sees the F/T window")
+    if config.z_components and enc_dir is None:
+        raise ValueError("z_components (--z-components) applies to a frozen encoder: the privileged state and the "
+                         "end-to-end baseline have no z")
     if config.without_z and enc_dir is None:
         raise ValueError("without_z (--without-z) applies to a frozen encoder: the privileged state and the "
                          "end-to-end baseline have no z")
@@ -954,8 +976,10 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
                           (json.dumps(stats, indent=2) + "\n").encode("utf-8"))
     if isinstance(features, EncoderFeatures):
         stats = read_normalization(out / ENCODER_DIR)
-        features.normalization = None
+        features.normalization = features.projection = None
         if stats is not None:
+            if stats.get("projection") is not None:
+                features.set_projection(stats["projection"])
             features.set_normalization(stats["mean"], stats["std"])
     state = None
     if stored is not None:
