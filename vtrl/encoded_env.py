@@ -153,6 +153,11 @@ def principal_components(z, k: int) -> dict[str, Any]:
             "explained": power[:k] / power.sum() if power.sum() > 0 else np.zeros(k)}
 
 
+def project(z, mean, std, vectors) -> np.ndarray:
+    """Rows of z ((N, D)) on principal components (:func:`principal_components`' mean, std, vectors): (N, k)."""
+    return ((z - mean) / std) @ vectors.T
+
+
 def read_normalization(directory) -> dict | None:
     """The z standardization stored next to an encoder copy (``z_normalization.json``), or None."""
     import json
@@ -333,12 +338,16 @@ class EncoderFeatures:
         self.normalization = None
         self.projection = None
         if normalization is not None:
-            if normalization.get("projection") is not None:
-                self.set_projection(normalization["projection"])
-            elif self.z_components:
-                raise ValueError(f"features with z_components {self.z_components} need their projection, and this "
-                                 f"normalization has none (a policy trained without --z-components?)")
-            self.set_normalization(normalization["mean"], normalization["std"])
+            self.use_normalization(normalization)
+
+    def use_normalization(self, normalization: dict) -> None:
+        """A stored standardization (``z_normalization.json``'s mean, std and, with z_components, projection)."""
+        if normalization.get("projection") is not None:
+            self.set_projection(normalization["projection"])
+        elif self.z_components:
+            raise ValueError(f"features with z_components {self.z_components} need their projection, and this "
+                             f"normalization has none (a policy trained without --z-components?)")
+        self.set_normalization(normalization["mean"], normalization["std"])
 
     def set_projection(self, projection: dict) -> None:
         """z's principal components (:func:`principal_components`' mean, std and vectors) for z_components."""
@@ -412,8 +421,7 @@ class EncoderFeatures:
             if self.projection is None:
                 raise ValueError(f"features with z_components {self.z_components} need their projection "
                                  f"(set_projection; a policy's training fits it with its z normalization)")
-            mean, std, vectors = self.projection
-            z = (((z - mean) / std) @ vectors.T).astype(np.float32, copy=False)
+            z = project(z, *self.projection).astype(np.float32, copy=False)
         if self.proprio:
             z = np.concatenate([z, proprio], axis=1)
         if self.ft:

@@ -452,7 +452,7 @@ def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[
     :func:`principal_components`), and the mean and spread of the features with z projected."""
     from vtdata.seeding import episode_seeds
 
-    from .encoded_env import principal_components
+    from .encoded_env import principal_components, project
 
     rng = np.random.default_rng([int(seed), 7919])
     zs, episode, start = [], 0, True
@@ -469,7 +469,7 @@ def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[
     projection = None
     if features.z_components:
         projection = principal_components(z[:, :features.z_dim], features.z_components)
-        projected = ((z[:, :features.z_dim] - projection["mean"]) / projection["std"]) @ projection["vectors"].T
+        projected = project(z[:, :features.z_dim], projection["mean"], projection["std"], projection["vectors"])
         z = np.concatenate([projected, z[:, features.z_dim:]], axis=1)
     out = {"mean": z.mean(axis=0).astype(np.float32).tolist(),
            "std": np.maximum(z.std(axis=0), 1e-3).astype(np.float32).tolist(),
@@ -978,9 +978,7 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
         stats = read_normalization(out / ENCODER_DIR)
         features.normalization = features.projection = None
         if stats is not None:
-            if stats.get("projection") is not None:
-                features.set_projection(stats["projection"])
-            features.set_normalization(stats["mean"], stats["std"])
+            features.use_normalization(stats)
     state = None
     if stored is not None:
         state = torch.load(out / STATE_FILE, weights_only=True)
