@@ -555,7 +555,9 @@ def test_train_policy_killed_in_its_save_window_resumes_from_its_last_checkpoint
     for folder in (killed, stopped):
         assert main(["train-policy", *POLICY_ARGS, "--episodes", "4", "--out", str(folder), "--vec-env", "dummy",
                      "--resume"]) == 0
-    assert read_policy_metadata(killed)["progress"] == read_policy_metadata(stopped)["progress"]
+    progress = [{k: v for k, v in read_policy_metadata(f)["progress"].items() if k != "seconds"}  # wall time
+                for f in (killed, stopped)]
+    assert progress[0] == progress[1] and progress[0]["sessions"] == 2
     assert (killed / "model.safetensors").read_bytes() == (stopped / "model.safetensors").read_bytes()
     assert (killed / "episodes.jsonl").read_text() == (stopped / "episodes.jsonl").read_text()
     assert np.isfinite(read_policy_metadata(killed)["metrics"]["recent_reward_percent"])

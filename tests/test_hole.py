@@ -447,6 +447,21 @@ def test_compare_names_the_parts_a_policy_sees_with_and_without_z():
     assert policy_options({"with_ft": False, "without_z": False, "z_components": 0, "seed": 3}) == {}
 
 
+def test_compare_names_every_session_of_a_resumed_policy():
+    """A policy resumed at another commit: its "Exact versions" line names the earlier session's commit (dirty
+    included) and the wall time over both sessions; a policy trained in one go names neither."""
+    from vtrl.experiments import _earlier, _sessions
+
+    last = {"package": "0.1.0", "git_commit": "b" * 40, "git_dirty": False}
+    early = {"package": "0.1.0", "git_commit": "a" * 40, "git_dirty": True}
+    resumed = {"code_version": last, "earlier_code_versions": [early, last], "train_sessions": 3}
+    assert _earlier(resumed) == f" (earlier sessions: {'a' * 12} with uncommitted changes)"
+    assert _sessions(resumed) == " over 3 sessions"
+    once = {"code_version": last, "earlier_code_versions": [], "train_sessions": 1}
+    assert _earlier(once) == _sessions(once) == ""
+    assert _sessions({"code_version": last}) == ""  # a record from before the counter
+
+
 def test_settled_collection_gives_every_completed_episode_its_hole_target(tmp_path):
     """A heuristic collection that stops at completion has no frame at the floor in contact (the tip is within
     the 2 mm tolerance when the cell ends the episode, before it touches the floor), so no hole target; with

@@ -445,6 +445,9 @@ def test_resume_continues_and_refuses_other_settings(encoder_dir, tmp_path):
     with pytest.raises(ValueError, match="encoder"):
         train_policy(None, out, _tiny(episodes=6), resume=True, progress=False)
     loaded_weights = _params(load_policy(out).policy)
+    first_meta = read_policy_metadata(out)
+    assert first_meta["progress"]["sessions"] == 1 and first_meta["earlier_code_versions"] == []
+    assert 0 < first_meta["progress"]["seconds"] <= first["seconds"] + 0.1
     seen = []
     resumed = train_policy(encoder_dir, out, _tiny(episodes=6), resume=True, progress=False,
                            on_update=lambda row, model: seen.append(row["update"]))
@@ -452,9 +455,18 @@ def test_resume_continues_and_refuses_other_settings(encoder_dir, tmp_path):
     assert resumed["episodes"] >= 6 and resumed["timesteps"] == 16 * resumed["updates"]
     assert (out / "episodes.jsonl").read_text().splitlines()[:len(episodes_first)] == episodes_first
     assert any(not torch.equal(loaded_weights[k], v) for k, v in _params(load_policy(out).policy).items())
+    # the wall time and the code versions add up over the two sessions, in the record and on the card
+    meta = read_policy_metadata(out)
+    assert meta["progress"]["sessions"] == 2
+    assert meta["earlier_code_versions"] == [first_meta["code_version"]]
+    assert first_meta["progress"]["seconds"] < meta["progress"]["seconds"] \
+        <= first_meta["progress"]["seconds"] + resumed["seconds"] + 0.1
+    assert f"{meta['progress']['seconds']:.0f} s of training over 2 sessions (resumed)" in \
+        (out / "README.md").read_text()
     # resuming a finished run with the same budget does nothing
     again = train_policy(encoder_dir, out, _tiny(episodes=6), resume=True, progress=False)
     assert again["updates"] == resumed["updates"]
+    assert read_policy_metadata(out)["progress"] == meta["progress"]
     # a damaged file is detected
     (out / "trpo.zip").write_bytes(b"broken")
     with pytest.raises(RuntimeError, match="trpo.zip"):

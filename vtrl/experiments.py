@@ -201,7 +201,10 @@ def collect_arms(run_dir: str | Path, spec: str | Path | None = None) -> dict[st
             "budget": {"episodes": meta["progress"]["episodes"], "timesteps": meta["progress"]["timesteps"],
                        "updates": meta["progress"]["updates"],
                        "max_steps": meta["policy_config"]["max_steps"], "envs": meta["policy_config"]["envs"]},
-            "train_seconds": m.get("seconds"),
+            # over every session of a resumed training; the stage's own record has only its last session's
+            "train_seconds": meta["progress"].get("seconds") or m.get("seconds"),
+            "train_sessions": meta["progress"].get("sessions"),
+            "earlier_code_versions": meta.get("earlier_code_versions") or [],
             "train_last50_reward_percent": float(np.mean([e["reward_percent"] for e in episodes[-50:]]))
             if episodes else None,
             "train_last50_completion": float(np.mean([e["outcome"] == "completed" for e in episodes[-50:]]))
@@ -375,6 +378,22 @@ def _num(x, fmt="{:.1f}") -> str:
     return "-" if x is None else fmt.format(x)
 
 
+def _earlier(arm: dict) -> str:
+    """The commits of a resumed policy's earlier sessions, when they differ from its last one's."""
+    last = arm.get("code_version") or {}
+    others = [c for c in arm.get("earlier_code_versions") or [] if c != last]
+    if not others:
+        return ""
+    return " (earlier sessions: " + ", ".join(
+        f"{(c.get('git_commit') or '-')[:12]}{' with uncommitted changes' if c.get('git_dirty') else ''}"
+        for c in others) + ")"
+
+
+def _sessions(arm: dict) -> str:
+    n = arm.get("train_sessions") or 1
+    return f" over {n} sessions" if n > 1 else ""
+
+
 def render_markdown(data: dict[str, Any]) -> str:
     arms = data["arms"]
     spec = data["run"].get("spec") or "?"
@@ -494,8 +513,8 @@ def render_markdown(data: dict[str, Any]) -> str:
         lines.append(f"- {a['stage']}: dataset {d.get('reference') or '-'} ({d.get('immutable_id') or '-'}); "
                      f"encoder weights {a.get('encoder_weights_sha256') or '-'}; policy weights "
                      f"{a['policy_weights_sha256']}; peg {a['peg']}, seed {a['seed']}; vt {cv.get('package')}, git "
-                     f"{(cv.get('git_commit') or '-')[:12]}{' (uncommitted changes)' if cv.get('git_dirty') else ''}; "
-                     f"trained in {_num(a.get('train_seconds'), '{:.0f}')} s")
+                     f"{(cv.get('git_commit') or '-')[:12]}{' (uncommitted changes)' if cv.get('git_dirty') else ''}"
+                     f"{_earlier(a)}; trained in {_num(a.get('train_seconds'), '{:.0f}')} s{_sessions(a)}")
     return "\n".join(lines) + "\n"
 
 

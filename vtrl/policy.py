@@ -33,7 +33,9 @@ checked on resume and load):
 * ``training_curve.png`` - reward % of the maximum and outcome shares against training episodes;
 * ``checkpoint.json``    - ``"kind": "policy"``, PolicyConfig, the encoder's identity (source path, sha256
   of its checkpoint.json and weights, its dataset's immutable id and reference, model config), peg,
-  image size, seed, code version, progress counters, latest metrics, ``files``;
+  image size, seed, code version (and ``earlier_code_versions``: those of the sessions before a resume),
+  progress counters (updates, episodes, timesteps, and the wall ``seconds`` and ``sessions`` summed over
+  resumes), latest metrics, ``files``;
 * ``README.md``          - the model card (vtrl.policy_card).
 
 ``resume=True`` continues from the last completed update: policy, critic optimizer, RNG states,
@@ -1015,6 +1017,13 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
                              f"{features.dim}-d")
 
         started = time.perf_counter()
+        # the training's wall time over every session that worked on it; unknown (None) when a checkpoint
+        # written before this counter existed is resumed
+        seconds_before = 0.0 if stored is None else stored["progress"].get("seconds")
+        sessions = 1 if stored is None else int(stored["progress"].get("sessions", 1)) + 1
+        earlier: list[dict] = [] if stored is None else list(stored.get("earlier_code_versions", []))
+        if stored is not None and stored["code_version"] not in earlier:
+            earlier.append(stored["code_version"])
         steps_at_start = model.num_timesteps
         bar = tqdm(total=config.episodes, initial=min(len(episodes), config.episodes), desc="train-policy",
                    unit="ep", file=sys.stderr, disable=not progress, dynamic_ncols=True)
@@ -1061,8 +1070,10 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
                 evals.append(row_eval)
                 while next_eval <= len(episodes):
                     next_eval += config.eval_interval
+            seconds_total = None if seconds_before is None else seconds_before + time.perf_counter() - started
             _save(out, model, venv, config, identity, episodes, evals, updates, row, code, save_tensors,
-                  eval_env.config.max_displacement)
+                  eval_env.config.max_displacement,
+                  {"seconds": seconds_total, "sessions": sessions, "earlier_code_versions": earlier})
             if on_update is not None:
                 on_update(row, model)
             bar.set_postfix(postfix(), refresh=True)
@@ -1079,7 +1090,8 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
 
 
 def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes: list[dict], evals: list[dict],
-          updates: int, row: dict, code: dict, save_tensors, max_displacement: float) -> None:
+          updates: int, row: dict, code: dict, save_tensors, max_displacement: float,
+          history: dict) -> None:
     import torch
 
     weights = save_tensors({k: v.detach().cpu().contiguous().clone() for k, v in model.policy.state_dict().items()})
@@ -1132,7 +1144,11 @@ def _save(out: Path, model, venv, config: PolicyConfig, identity: dict, episodes
                         {k: list(v.shape) for k, v in model.observation_space.spaces.items()}, "kind": identity["kind"]},
         "action": {"space": "[-1, 1]^3, times max_displacement (m)", "max_displacement": max_displacement},
         "code_version": code,
-        "progress": {"updates": updates, "episodes": len(episodes), "timesteps": int(model.num_timesteps)},
+        "progress": {"updates": updates, "episodes": len(episodes), "timesteps": int(model.num_timesteps),
+                     "seconds": None if history["seconds"] is None else round(history["seconds"], 1),
+                     "sessions": history["sessions"]},
+        # the code versions of the sessions before the last one, when it was resumed (distinct, oldest first)
+        "earlier_code_versions": history["earlier_code_versions"],
         "metrics": metrics,
         "files": files,
     }

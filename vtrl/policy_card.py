@@ -39,6 +39,22 @@ def _table(rows: list[tuple[str, Any]], head: tuple[str, str] = ("", "")) -> str
     return "\n".join(lines)
 
 
+def _progress_text(progress: dict, code_text: str, code: dict, earlier: list[dict]) -> str:
+    """Progress and code, with the training's wall time and the earlier sessions' commits of a resumed run."""
+    text = f"Progress: {progress.get('updates')} updates, {progress.get('episodes')} episodes, " \
+           f"{progress.get('timesteps')} steps"
+    if progress.get("seconds") is not None:
+        text += f", {progress['seconds']:.0f} s of training"
+    if (progress.get("sessions") or 1) > 1:
+        text += f" over {progress['sessions']} sessions (resumed)"
+    text += f". Code: {code_text}"
+    for c in earlier:
+        if c != code:
+            text += f"; an earlier session: git `{c.get('git_commit')}`" + (
+                " (with uncommitted changes)" if c.get("git_dirty") else "")
+    return text + "."
+
+
 def render_policy_card(directory: str | os.PathLike, extra: dict[str, Any] | None = None) -> str:
     directory = Path(directory)
     extra = dict(extra or {})
@@ -123,8 +139,7 @@ def render_policy_card(directory: str | os.PathLike, extra: dict[str, Any] | Non
                                           "target_kl", "learning_rate", "n_critic_updates", "cg_max_steps",
                                           "log_std_init", "reward_scale", "threads")], ("setting", "value")),
         "",
-        f"Progress: {progress.get('updates')} updates, {progress.get('episodes')} episodes, "
-        f"{progress.get('timesteps')} steps. Code: {code_text}.",
+        _progress_text(progress, code_text, code, meta.get("earlier_code_versions") or []),
         "",
         "## Results",
         "",
