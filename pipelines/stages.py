@@ -880,10 +880,14 @@ class TrainPolicy(_NeedsModule):
     module = "vtrl.policy"
     needs = ("PolicyConfig", "train_policy")
     config_type = "vtrl.policy:PolicyConfig"
-    inputs = {"model": "model"}
+    inputs = {"model": "model", "start": "policy"}
     # inputs: {model: none}: the privileged-state baseline (no representation at all); {model: end-to-end}: the
     # encoder trained by TRPO with the policy (the paper's comparison)
     special_inputs = {"model": ("none", "end-to-end")}
+    # inputs: {start: STAGE}: train on from that policy's last checkpoint (a copy; it stays as it is) up to this
+    # stage's episodes - a longer budget without training the first part again. Its config must be this one's
+    # but for the budget (episodes, eval_every, eval_episodes, threads), as for a resume.
+    optional_inputs = ("start",)
     output = "policy"
     resumable = True
     unfingerprinted = ("threads", "device", "vec_env")
@@ -916,6 +920,8 @@ class TrainPolicy(_NeedsModule):
         resumed = (out / "checkpoint.json").is_file()
         if resumed:
             ctx.log(f"{ctx.name}: resuming the policy checkpoint in {out}")
+        elif "start" in ctx.inputs:
+            self._start_from(ctx, out)
         result = train_policy(ctx.inputs["model"].locator, out, ctx.config, resume=True, progress=ctx.progress)
         m = result.get("metrics") or {}
         figures = {"updates": result["updates"], "episodes": result["episodes"], "timesteps": result["timesteps"],
@@ -928,8 +934,40 @@ class TrainPolicy(_NeedsModule):
             figures["eval_completion_rate"] = _num(ev["deterministic"]["completion_rate"])
             figures["eval_reward_percent"] = _num(ev["deterministic"]["reward_percent_mean"], 1)
         files = {n: str(out / n) for n in ("training_curve.png",) if (out / n).is_file()}
+        if "start" in ctx.inputs:
+            figures["started_from_episodes"] = self._start_episodes(Path(ctx.inputs["start"].path))
         return StageResult(Artifact("policy", id=policy_id(out), path=str(out)), figures=figures, files=files,
                            details={"metrics": m, "last_eval": ev, "encoder": result.get("encoder")})
+
+    @staticmethod
+    def _start_episodes(start: Path) -> int:
+        from vtrl.policy import read_policy_metadata
+
+        return int(read_policy_metadata(start)["progress"]["episodes"])
+
+    def _start_from(self, ctx, out: Path) -> None:
+        """Copy the start policy's folder (whole, or not at all) into this stage's output; train_policy then
+        resumes it and refuses, naming them, config fields other than the budget that differ."""
+        from vtdata.files import copy_into_place
+        from vtrl.policy import LOCK_FILE, config_differences, load_policy, read_policy_metadata
+
+        start = Path(ctx.inputs["start"].path)
+        load_policy(start)  # whole: every file matches its checkpoint.json
+        # checked before the copy (train_policy checks again, the encoder's weights too); the tactile pads are
+        # set from the encoder when training starts, so a stored config may have them on where this one has not
+        diffs = [k for k in config_differences(read_policy_metadata(start)["policy_config"], ctx.config.to_dict())
+                 if k not in ("tactile", "tactile_size")]
+        if diffs:
+            raise SpecError(f"{ctx.name}.inputs.start: {', '.join(diffs)} differ(s) from the start policy's "
+                            f"config ({start}); a stage that trains on from a policy takes its config but for the budget "
+                            f"(episodes, eval_every, eval_episodes, threads)")
+        done = self._start_episodes(start)
+        if done >= ctx.config.episodes:
+            raise SpecError(f"{ctx.name}.inputs.start: {start} has trained {done} episodes already, and this stage's "
+                            f"episodes is {ctx.config.episodes}; set {ctx.name}.config.episodes above {done} to "
+                            f"train on from it")
+        ctx.log(f"{ctx.name}: training on from the start policy's {done} episodes (a copy of {start})")
+        copy_into_place(start, out, ignore=(LOCK_FILE,))
 
 
 @dataclass(frozen=True)

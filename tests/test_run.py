@@ -472,6 +472,41 @@ def test_an_on_policy_round_collects_with_the_policy_merges_and_probes_on_its_st
     assert probe["policy"] == out["train-policy"]["path"] and probe["episodes"] == 4
 
 
+def test_a_policy_stage_trains_on_from_a_start_policy_which_stays_as_it_was(story):
+    """inputs: {start: STAGE}: the stage copies that policy's checkpoint and trains on to its own episodes; the
+    copy's episodes begin with the start's, its record counts two sessions, the start's folder is untouched.
+    A config that differs but for the budget, or a budget the start has reached, is refused by name."""
+    from vtrl.policy import read_policy_metadata
+
+    base = next(s for s in TINY["stages"] if s["name"] == "train-policy")["config"]
+
+    def on(name, **config):
+        return {"name": name, "kind": "train-policy", "inputs": {"model": "train-repr", "start": "train-policy"},
+                "config": {**base, **config}}
+
+    start = Path(runner.latest_manifest(story.workdir, "train-policy")["output"]["path"])
+    before = {p.name: p.read_bytes() for p in start.iterdir() if p.is_file()}
+    done = read_policy_metadata(start)["progress"]["episodes"]
+    result = _run_in_story(story, [on("pol-on", episodes=done + 2)])
+    ran = [s for s in result["stages"] if s["status"] == "ran"]
+    assert [s["stage"] for s in ran] == ["pol-on"] and ran[0]["figures"]["started_from_episodes"] == done
+    out = Path(ran[0]["output"]["path"])
+    meta = read_policy_metadata(out)
+    assert meta["progress"]["episodes"] >= done + 2 and meta["progress"]["sessions"] == 2
+    lines = (out / "episodes.jsonl").read_text().splitlines()
+    assert lines[:done] == (start / "episodes.jsonl").read_text().splitlines() and len(lines) > done
+    assert {p.name: p.read_bytes() for p in start.iterdir() if p.is_file()} == before
+    assert read_policy_metadata(start)["progress"]["episodes"] == done
+
+    bad = _run_in_story(story, [on("pol-on-seed", episodes=done + 2, seed=7)])
+    assert bad["status"] == "failed" and bad["failed_stage"] == "pol-on-seed"
+    assert "pol-on-seed.inputs.start: seed differ(s) from the start policy's config" in bad["error"]
+    short = _run_in_story(story, [on("pol-on-short", episodes=done)])
+    assert short["status"] == "failed"
+    assert f"has trained {done} episodes already" in short["error"]
+    assert f"set pol-on-short.config.episodes above {done}" in short["error"]
+
+
 def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbations(story, tmp_path):
     """Runs last in this module: two more eval stages of the story's policy (an unseen peg, an occluded
     camera) in its work directory - everything else is skipped - then the comparison lists each per peg,
