@@ -416,6 +416,24 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2}}
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-s2}, config: *eval, runtime: *workers}
+  # the RL budget, one change from the pc8 rows: 2,000 training episodes instead of 1,000, trained on from each
+  # seed's 1,000-episode checkpoint (inputs.start; a clean run trains the first 1,000 episodes as those stages do).
+  # Seed 1 of the F/T policies learns the search late (its completion still climbing at 1,000 episodes).
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s1, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-shape100-s1},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1, episodes: 2000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s0, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-shape100-s0},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, episodes: 2000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s2, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-shape100-s2},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 2000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s2}, config: *eval, runtime: *workers}
   # the same 50 placements with the actions drawn (--stochastic): the policy without z completes 32 % of its last
   # 50 training episodes and 6 / 50 deterministically
   - {name: eval-hole-world-128-mem-noz-shape100-s0-stochastic, kind: eval,
