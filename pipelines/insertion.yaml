@@ -434,6 +434,11 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 2000}}
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  # seed 1 at 2,000 episodes completes 74 % of its last training episodes (actions drawn) and 14 / 50
+  # deterministically: the same 50 placements with its actions drawn
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s1-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s1}, config: {<<: *eval, stochastic: true},
+     runtime: *workers}
   # the same 50 placements with the actions drawn (--stochastic): the policy without z completes 32 % of its last
   # 50 training episodes and 6 / 50 deterministically
   - {name: eval-hole-world-128-mem-noz-shape100-s0-stochastic, kind: eval,
