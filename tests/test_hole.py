@@ -415,9 +415,14 @@ def test_compare_groups_seeds_and_sweeps_by_hand():
             arm("h0", 0, 10, rep="rgb+depth+ft+proprio (concat, z 128, + hole target)", encoder_stage="repr-hole"),
             arm("s0", 0, 5, options=policy_options({"box_range_mm": 0, "shaping": 20.0, "seed": 0})),
             arm("s1", 1, 7, options=policy_options({"box_range_mm": None, "shaping": 0.0, "with_proprio": True}))]
+    longer = arm("L1", 1, 44)  # the plain arm's config with a longer RL budget: another experiment, too
+    longer["budget"] = {**longer["budget"], "episodes_budget": 2000}
+    with_longer = arm_groups(arms + [longer])
+    assert with_longer[-1]["stages"] == ["L1"] and with_longer[-1]["episodes_budget"] == 2000
     groups = arm_groups(arms)
     # shaping and the proprioception make other experiments, not more seeds of the fixed-box or plain arm
-    assert [g["stages"] for g in groups] == [["p0", "p1", "p2"], ["n5"], ["r0"], ["h0"], ["s0"], ["s1"]]
+    assert [g["stages"] for g in groups] == [g["stages"] for g in with_longer[:-1]] == \
+        [["p0", "p1", "p2"], ["n5"], ["r0"], ["h0"], ["s0"], ["s1"]]
     assert groups[4]["options"] == {"box_range_mm": 0, "shaping": 20.0}
     g = groups[0]
     assert g["completion_mean"] == pytest.approx(0.9)

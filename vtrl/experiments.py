@@ -200,6 +200,7 @@ def collect_arms(run_dir: str | Path, spec: str | Path | None = None) -> dict[st
             "peg": meta["peg"], "seed": meta["seed"],
             "budget": {"episodes": meta["progress"]["episodes"], "timesteps": meta["progress"]["timesteps"],
                        "updates": meta["progress"]["updates"],
+                       "episodes_budget": meta["policy_config"].get("episodes"),  # configured (the above: done)
                        "max_steps": meta["policy_config"]["max_steps"], "envs": meta["policy_config"]["envs"]},
             # over every session of a resumed training; the stage's own record has only its last session's
             "train_seconds": meta["progress"].get("seconds") or m.get("seconds"),
@@ -281,9 +282,10 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
     for a in arms:
         b = a["budget"]
         key = (a.get("encoder_stage") or a["representation"], json.dumps(a.get("options") or {}, sort_keys=True),
-               b["max_steps"], b["envs"], a["peg"])
+               b["max_steps"], b["envs"], b.get("episodes_budget"), a["peg"])
         g = groups.setdefault(key, {"arms": [], "representation": a["representation"],
-                                    "encoder_stage": a.get("encoder_stage"), "options": a.get("options") or {}})
+                                    "encoder_stage": a.get("encoder_stage"), "options": a.get("options") or {},
+                                    "episodes_budget": b.get("episodes_budget")})
         g["arms"].append(a)
     out = []
     for g in groups.values():
@@ -293,6 +295,7 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
         out.append({"stages": [a["stage"] for a in g["arms"]], "seeds": [a["seed"] for a in evaluated],
                     "representation": g["representation"], "encoder_stage": g["encoder_stage"],
                     "options": g["options"], "episodes": [a["eval"]["episodes"] for a in evaluated],
+                    "episodes_budget": g["episodes_budget"],
                     "completion_rates": rates,
                     "completion_mean": float(np.mean(rates)) if rates else None,
                     "completion_std": float(np.std(rates, ddof=1)) if len(rates) > 1 else None,
@@ -450,7 +453,8 @@ def render_markdown(data: dict[str, Any]) -> str:
                 else "-"
             sh = g.get("shares_mean") or {}
             spread = "" if g["completion_std"] is None else f" +- {100 * g['completion_std']:.0f}"
-            lines.append(f"| {g['representation']} | {_options_text(g['options'])} | "
+            budget = f" ({g['episodes_budget']:,} training episodes)" if g.get("episodes_budget") else ""
+            lines.append(f"| {g['representation']} | {_options_text(g['options'])}{budget} | "
                          f"{', '.join(map(str, g['seeds'])) or '-'} | "
                          f"{', '.join(_pct(r) for r in g['completion_rates']) or '-'} | "
                          f"{_pct(g['completion_mean'])}{spread} | "
