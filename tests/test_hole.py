@@ -462,6 +462,8 @@ def test_compare_names_every_session_of_a_resumed_policy():
     resumed = {"code_version": last, "earlier_code_versions": [early, last], "train_sessions": 3}
     assert _earlier(resumed) == f" (earlier sessions: {'a' * 12} with uncommitted changes)"
     assert _sessions(resumed) == " over 3 sessions"
+    # resumed from a checkpoint without the counter: the time is the last session's, and says so
+    assert _sessions({**resumed, "train_seconds_all_sessions": False}) == " (the last of 3 sessions)"
     once = {"code_version": last, "earlier_code_versions": [], "train_sessions": 1}
     assert _earlier(once) == _sessions(once) == ""
     assert _sessions({"code_version": last}) == ""  # a record from before the counter

@@ -205,6 +205,8 @@ def collect_arms(run_dir: str | Path, spec: str | Path | None = None) -> dict[st
             # over every session of a resumed training; the stage's own record has only its last session's
             "train_seconds": meta["progress"].get("seconds") or m.get("seconds"),
             "train_sessions": meta["progress"].get("sessions"),
+            # a checkpoint from before the counter: the stage's time is its last session's only
+            "train_seconds_all_sessions": meta["progress"].get("seconds") is not None,
             "earlier_code_versions": meta.get("earlier_code_versions") or [],
             "train_last50_reward_percent": float(np.mean([e["reward_percent"] for e in episodes[-50:]]))
             if episodes else None,
@@ -394,7 +396,9 @@ def _earlier(arm: dict) -> str:
 
 def _sessions(arm: dict) -> str:
     n = arm.get("train_sessions") or 1
-    return f" over {n} sessions" if n > 1 else ""
+    if n <= 1:
+        return ""
+    return f" over {n} sessions" if arm.get("train_seconds_all_sessions", True) else f" (the last of {n} sessions)"
 
 
 def render_markdown(data: dict[str, Any]) -> str:
