@@ -434,6 +434,50 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 2000}}
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  # the deterministic policy's fixed point: pressing beside the hole, a memoryless policy sees the same observation
+  # each step and sends the same action. One change from the pc8 rows: the policy also sees how long it has
+  # pressed (--contact-steps, the frames in a row in F/T contact, in seconds), at 1,000 and 2,000 episodes.
+  - {name: pol-hole-world-128-mem-pc8-ft-cs-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s0, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-cs-shape100-s0},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, episodes: 2000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cs-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, seed: 1}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-cs-shape100-s1},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, seed: 1, episodes: 2000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cs-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, seed: 2}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-s2}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-cs-shape100-s2},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, seed: 2, episodes: 2000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
+  # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
+  - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, log_std_init: -1.5}}
+  - {name: eval-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, log_std_init: -1.5, seed: 1}}
+  - {name: eval-hole-world-128-mem-pc8-ft-lowstd-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, log_std_init: -1.5, seed: 2}}
+  - {name: eval-hole-world-128-mem-pc8-ft-lowstd-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s2}, config: *eval, runtime: *workers}
   # seed 1 at 2,000 episodes completes 74 % of its last training episodes (actions drawn) and 14 / 50
   # deterministically: the same 50 placements with its actions drawn
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s1-stochastic, kind: eval,

@@ -75,7 +75,7 @@ def cmd_train_policy(args) -> dict[str, Any]:
         completion_credit=args.completion_credit, hole_noise_mm=args.hole_noise_mm, box_range_mm=args.box_range_mm,
         with_proprio=args.with_proprio, with_hole_estimate=args.with_hole_estimate, shaping=args.shaping,
         hole_memory=args.hole_memory, without_z=args.without_z, with_ft=args.with_ft,
-        z_components=args.z_components,
+        z_components=args.z_components, contact_steps=args.contact_steps,
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
@@ -236,6 +236,11 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="with a frozen encoder: the policy sees z's K leading principal components instead of all "
                         "of z (fitted, with z's standardization, on the --z-norm-steps frames of random actions); "
                         "0 (default): all of z")
+    p.add_argument("--contact-steps", action="store_true",
+                   help="with a frozen encoder: the policy also sees how long it has pressed - the frames in a row "
+                        "so far in which the wrist F/T sensor detects contact, in seconds (not standardized; capped "
+                        "at 10 s). A short history: a deterministic policy pressing beside the hole no longer sees "
+                        "the same observation each step")
     p.add_argument("--without-z", action="store_true",
                    help="with --with-proprio, --with-ft and/or --with-hole-estimate: the policy sees only those, not z itself "
                         "(a control: what z's own dimensions add to a policy that has the estimate)")

@@ -1187,6 +1187,71 @@ def test_hole_memory_features_follow_each_env_through_resets(hole_encoder_dir, t
     assert load_policy(tmp_path / "p").features.hole_memory is True
 
 
+def test_contact_counter_counts_frames_in_a_row_in_contact_per_slot():
+    """By hand: contact, contact, free, contact gives 1, 2, 0, 1; a start begins at 0; a terminal frame
+    (ended) is scored on its slot's previous episode and changes nothing; slots do not share counts."""
+    from vtrl.encoded_env import ContactCounter
+
+    c = ContactCounter()
+    c.start(0)
+    assert [c.update(0, f) for f in (True, True, False, True)] == [1, 2, 0, 1]
+    assert [c.update(3, f) for f in (True, True, True)] == [1, 2, 3]  # another slot, never started
+    c.start(0)  # slot 0's next episode; its last frame arrives after (a VecEnv's terminal observation)
+    assert c.update(0, True, ended=True) == 2 and c.update(0, True, ended=True) == 2  # 1 + 1, nothing kept
+    assert c.update(0, True) == 1 and c.update(3, False) == 0 and c.update(3, True) == 1
+
+
+def test_contact_steps_give_the_policy_how_long_it_has_pressed(hole_encoder_dir, tmp_path):
+    """--contact-steps: the features end with one number, the frames in a row in contact (the F/T window over
+    2 N), in seconds (20 steps a unit), per slot and reset by an episode's start: pressing on one spot, a
+    deterministic policy's input changes each step. Its normalization is fixed (mean 0, spread 1) whatever
+    the random-action frames say; a trained policy stores that, loads with the option and rebuilds the
+    features from its picklable spec; the privileged state refuses it by name; off, the config is as before."""
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import CONTACT_STEPS_SCALE, EncoderFeatures, FeatureSpec, make_features
+
+    assert CONTACT_STEPS_SCALE == 20
+    assert "contact_steps" not in _tiny().to_dict()
+    with pytest.raises(ValueError, match="contact_steps must be true or false"):
+        _tiny(contact_steps=1)
+    with pytest.raises(ValueError, match="contact_steps.*frozen encoder"):
+        train_policy(None, tmp_path / "q", _tiny(contact_steps=True), progress=False)
+    plain = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True)
+    counted = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True, contact_steps=True)
+    assert (plain.dim, counted.dim) == (16 + 13 + 6, 16 + 13 + 6 + 1)
+    assert counted.describe()["contact_steps"] is True and "contact_steps" not in plain.describe()
+    assert counted.fixed_scale().tolist() == [False] * 35 + [True]
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+    finally:
+        env.close()
+    free = {**obs, "ft": np.zeros_like(obs["ft"])}
+    pressed = {**obs, "ft": np.zeros_like(obs["ft"])}
+    pressed["ft"][:, 2] = 5.0  # 5 N down the whole window: in contact
+    frames = [free, pressed, pressed, pressed, free, pressed]
+    got = counted.batch(frames, [4] * 6, [True] + [False] * 5)
+    np.testing.assert_allclose(got[:, -1] * 20, [0, 1, 2, 3, 0, 1])
+    np.testing.assert_array_equal(got[:, :-1], plain.batch(frames))  # the other parts as they were
+    assert not np.array_equal(got[1], got[3])  # the same observation, pressed: another input each step
+    again = counted.batch([pressed, pressed], [4, 9], [True, False])  # slot 4 starts over; slot 9 is new
+    np.testing.assert_allclose(again[:, -1] * 20, [1, 1])
+    with pytest.raises(ValueError, match="one memory per env.*batch"):
+        counted(pressed)
+    config = _tiny(episodes=2, envs=2, vec_env="dummy", with_proprio=True, with_ft=True, contact_steps=True,
+                   eval_episodes=1, eval_every=1)
+    assert config.to_dict()["contact_steps"] is True and config.feature_options()["contact_steps"] is True
+    result = train_policy(hole_encoder_dir, tmp_path / "p", config, progress=False)
+    assert result["updates"] >= 1 and read_policy_metadata(tmp_path / "p")["policy_config"]["contact_steps"] is True
+    loaded = load_policy(tmp_path / "p")
+    assert loaded.features.contact_steps is True and loaded.features.dim == 36 == loaded.policy.observation_space.shape[0]
+    mean, std = loaded.features.normalization
+    assert (mean[-1], std[-1]) == (0.0, 1.0) and np.all(std[:-1] > 0)
+    assert make_features(FeatureSpec(str(hole_encoder_dir), **config.feature_options())).dim == 36
+    z = loaded.features.batch([pressed] * 3, [0] * 3, [True, False, False])
+    np.testing.assert_allclose(z[:, -1], [0.05, 0.10, 0.15], rtol=1e-6)  # 1, 2, 3 steps: not standardized
+
+
 def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):
     """`vt eval --record` writes what browsers play: H.264 in yuv420p, moov before mdat (mp4v did not play)."""
     import av

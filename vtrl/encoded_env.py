@@ -217,6 +217,38 @@ class HoleMemory:
         return total / n - tip if n else offset
 
 
+CONTACT_STEPS_SCALE = 20  # the contact_steps feature's unit: 20 control steps, one second at 20 Hz
+
+
+class ContactCounter:
+    """How long the peg has pressed without a break: per slot, the number of consecutive frames up to this one
+    whose F/T window is in contact (:func:`ft_contacts`, the robot's own wrist sensor), 0 on a frame without
+    contact. A memoryless deterministic policy that presses beside the hole sees the same observation each
+    step and sends the same action, so it stays there; this count changes each step it presses, so the
+    policy can act on having pressed for long.
+
+    :meth:`start` begins a slot's episode; ``ended=True`` in :meth:`update` scores a frame on the slot's
+    previous episode and leaves the count unchanged (a VecEnv's terminal observation), as in
+    :class:`HoleMemory`.
+    """
+
+    def __init__(self):
+        self._count: dict[int, int] = {}
+        self._ended: dict[int, int] = {}
+
+    def start(self, slot: int = 0) -> None:
+        self._ended[slot] = self._count.get(slot, 0)
+        self._count[slot] = 0
+
+    def update(self, slot: int, contact: bool, ended: bool = False) -> int:
+        """The count of consecutive frames in contact, this one included."""
+        n = self._ended.get(slot, 0) if ended else self._count.get(slot, 0)
+        n = n + 1 if contact else 0
+        if not ended:
+            self._count[slot] = n
+        return n
+
+
 def ft_contacts(ft_windows, params=None) -> np.ndarray:
     """(N,) bool: whether the labels' contact thresholds (vtdata.labels.contact.ContactParams, default) find
     contact in each of N frames' F/T windows ((N, S, 6)), each window on its own.
@@ -284,14 +316,20 @@ class EncoderFeatures:
     proprioception, the F/T mean and/or the hole estimate, which the encoder still computes from z): a
     control that says what z's own dimensions add to, or cost, a policy that has the estimate.
 
-    The order of the parts: z, proprioception, F/T mean, hole estimate (those that are on).
+    `contact_steps` (vt's option, off by default): the features end with one number, the frames in a row so far
+    in which the wrist F/T sensor detects contact (:class:`ContactCounter`), in seconds (CONTACT_STEPS_SCALE
+    steps a unit): a short history that a memoryless policy lacks. It is not standardized (its mean 0 and
+    spread 1 are fixed, whatever the random-action frames say, where contact is short), and the clip at
+    Z_CLIP caps it at 10 s. Like hole_memory it keeps state per env (:meth:`batch`'s slots and starts).
+
+    The order of the parts: z, proprioception, F/T mean, hole estimate, contact steps (those that are on).
     """
 
     kind = "encoder"
 
     def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
                  hole_estimate: bool = False, hole_memory: bool = False, z: bool = True, ft: bool = False,
-                 z_components: int = 0):
+                 z_components: int = 0, contact_steps: bool = False):
         from vtmodels.train import FrozenEncoder
 
         self.with_z = bool(z)
@@ -307,6 +345,10 @@ class EncoderFeatures:
             raise ValueError("hole_memory (--hole-memory) remembers the encoder's hole estimate: it needs "
                              "with_hole_estimate (--with-hole-estimate) too")
         self.memory = HoleMemory() if self.hole_memory else None
+        if not isinstance(contact_steps, (bool, np.bool_)):
+            raise ValueError(f"contact_steps (--contact-steps) must be true or false, got {contact_steps!r}")
+        self.contact_steps = bool(contact_steps)
+        self.counter = ContactCounter() if self.contact_steps else None
         if isinstance(z_components, bool) or not isinstance(z_components, (int, np.integer)) or z_components < 0:
             raise ValueError(f"z_components (--z-components) must be a whole number >= 0, got {z_components!r}")
         self.z_components = int(z_components)
@@ -333,12 +375,25 @@ class EncoderFeatures:
             raise EncoderMismatchError(f"z_components (--z-components) {self.z_components} is more than this "
                                        f"encoder's z_dim {self.z_dim}: choose at most {self.z_dim}")
         self.dim = ((self.z_components or self.z_dim) if self.with_z else 0) + (PROPRIO_SIZE if self.proprio else 0) \
-            + (FT_MEAN_SIZE if self.ft else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0)
+            + (FT_MEAN_SIZE if self.ft else 0) + (HOLE_ESTIMATE_SIZE if self.hole_estimate else 0) \
+            + (1 if self.contact_steps else 0)
         self.space = gym.spaces.Box(-np.inf, np.inf, (self.dim,), np.float32)
         self.normalization = None
         self.projection = None
         if normalization is not None:
             self.use_normalization(normalization)
+
+    @property
+    def stateful(self) -> bool:
+        """Whether the features keep state per env (hole_memory, contact_steps): :meth:`batch` with slots."""
+        return self.memory is not None or self.counter is not None
+
+    def fixed_scale(self) -> np.ndarray:
+        """(dim,) bool: the parts that keep their own scale (mean 0, spread 1) instead of a fitted one."""
+        fixed = np.zeros(self.dim, bool)
+        if self.contact_steps:
+            fixed[-1] = True
+        return fixed
 
     def use_normalization(self, normalization: dict) -> None:
         """A stored standardization (``z_normalization.json``'s mean, std and, with z_components, projection)."""
@@ -381,21 +436,25 @@ class EncoderFeatures:
             needs["ft"] = "the F/T window for the hole memory's contact gate (hole_memory, --hole-memory)"
         if self.ft:
             needs["ft"] = "the F/T window's mean (with_ft, --with-ft)"
+        if self.contact_steps:
+            needs.setdefault("ft", "the F/T window for the steps in contact (contact_steps, --contact-steps)")
         for key, what in needs.items():
             if not isinstance(space, gym.spaces.Dict) or key not in space.spaces:
                 raise EncoderMismatchError(f"the policy's features take {what} but {where} has no {key} observation: "
                                            f"use the cell's full observation, or leave the option off")
 
     def __call__(self, obs: dict, info: dict | None = None) -> np.ndarray:
-        if self.memory is not None:
-            raise ValueError("features with hole_memory keep one memory per env: call batch(observations, slots, "
-                             "starts), which names each observation's env and episode start")
+        if self.stateful:
+            raise ValueError("features with hole_memory or contact_steps keep one memory per env: call batch(observations, "
+                             "slots, starts), which names each observation's env and episode start")
         return self.batch([obs])[0]
 
     def reset_memory(self, slot: int) -> None:
-        """With hole_memory: `slot` starts a new episode."""
+        """With hole_memory or contact_steps: `slot` starts a new episode."""
         if self.memory is not None:
             self.memory.start(slot)
+        if self.counter is not None:
+            self.counter.start(slot)
 
     def batch(self, observations: list[dict], slots=None, starts=None, ended: bool = False,
               raw: bool = False) -> np.ndarray:
@@ -408,7 +467,7 @@ class EncoderFeatures:
         proprio = np.stack([np.asarray(o["proprio"], np.float32) for o in observations]) \
             if self.proprio or self.hole_estimate else None
         windows = np.stack([np.asarray(o["ft"]) for o in observations]) \
-            if self.ft or self.memory is not None else None  # (N, 32, 6): the F/T mean, the memory's contact gate
+            if self.ft or self.stateful else None  # (N, 32, 6): the F/T mean, the memory's and counter's contact gate
         with torch.no_grad():
             zt = self.encoder(as_encoder_batches(observations, self.modalities))
             hole = None
@@ -431,6 +490,8 @@ class EncoderFeatures:
             if self.memory is not None:
                 hole = self._remembered(windows, proprio[:, :3], hole, slots, starts, ended)
             z = np.concatenate([z, hole], axis=1)
+        if self.counter is not None:
+            z = np.concatenate([z, self._contact_steps(windows, slots, starts, ended)[:, None]], axis=1)
         if self.normalization is not None and not raw:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
@@ -452,6 +513,18 @@ class EncoderFeatures:
             out[i] = self.memory.update(int(slot), tips[i], offsets[i], bool(free[i]), ended=ended) / TOUCH_SCALE_M
         return out
 
+    def _contact_steps(self, windows, slots, starts, ended) -> np.ndarray:
+        n = len(windows)
+        slots = range(n) if slots is None else slots
+        starts = [False] * n if starts is None else starts
+        contact = ft_contacts(windows)
+        out = np.empty(n, np.float32)
+        for i, (slot, start) in enumerate(zip(slots, starts)):
+            if start and not ended:
+                self.counter.start(int(slot))
+            out[i] = self.counter.update(int(slot), bool(contact[i]), ended=ended) / CONTACT_STEPS_SCALE
+        return out
+
     def describe(self) -> dict[str, Any]:
         out = {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.z_dim,
                "image_size": int(self.config.image_size), "normalized": self.normalization is not None}
@@ -467,6 +540,8 @@ class EncoderFeatures:
             out["z"] = False
         if self.z_components:
             out["z_components"] = self.z_components
+        if self.contact_steps:
+            out["contact_steps"] = True
         return out
 
 
@@ -599,10 +674,12 @@ class FeatureSpec(NamedTuple):
     z: bool = True
     ft: bool = False
     z_components: int = 0
+    contact_steps: bool = False
 
 
 def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
-                  hole_memory: bool = False, z: bool = True, ft: bool = False, z_components: int = 0):
+                  hole_memory: bool = False, z: bool = True, ft: bool = False, z_components: int = 0,
+                  contact_steps: bool = False):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
     `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
     `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
@@ -616,9 +693,10 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
         return encoder
     if isinstance(encoder, tuple):
         spec = FeatureSpec(*encoder)
-        encoder, proprio, hole_estimate, hole_memory, z, ft, z_components = spec
+        encoder, proprio, hole_estimate, hole_memory, z, ft, z_components, contact_steps = spec
     return EncoderFeatures(encoder, device, proprio=bool(proprio), hole_estimate=bool(hole_estimate),
-                           hole_memory=bool(hole_memory), z=bool(z), ft=bool(ft), z_components=int(z_components))
+                           hole_memory=bool(hole_memory), z=bool(z), ft=bool(ft), z_components=int(z_components),
+                           contact_steps=bool(contact_steps))
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

@@ -167,6 +167,7 @@ class PolicyConfig:
     without_z: bool = False  # a frozen encoder: the policy sees only what goes beside z (proprio, hole estimate)
     with_ft: bool = False  # a frozen encoder: the policy also sees the F/T window's mean (6 numbers)
     z_components: int = 0  # a frozen encoder: the policy sees z's this many leading principal components (0: all z)
+    contact_steps: bool = False  # a frozen encoder: the policy also sees how long it has pressed (ContactCounter)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -209,6 +210,8 @@ class PolicyConfig:
             raise ValueError(f"without_z must be true or false, got {self.without_z!r}")
         if not isinstance(self.with_ft, bool):
             raise ValueError(f"with_ft must be true or false, got {self.with_ft!r}")
+        if not isinstance(self.contact_steps, bool):
+            raise ValueError(f"contact_steps must be true or false, got {self.contact_steps!r}")
         if self.without_z and not (self.with_proprio or self.with_hole_estimate or self.with_ft):
             raise ValueError("without_z (--without-z) leaves z out and keeps what goes beside it: it needs "
                              "with_proprio (--with-proprio), with_ft (--with-ft) or with_hole_estimate "
@@ -268,7 +271,7 @@ class PolicyConfig:
         """The encoder feature options, as EncoderFeatures / make_features / FeatureSpec name them."""
         return {"proprio": self.with_proprio, "hole_estimate": self.with_hole_estimate,
                 "hole_memory": self.hole_memory, "z": not self.without_z, "ft": self.with_ft,
-                "z_components": self.z_components}
+                "z_components": self.z_components, "contact_steps": self.contact_steps}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -298,6 +301,8 @@ class PolicyConfig:
             d.pop("with_ft")
         if not d["z_components"]:
             d.pop("z_components")
+        if not d["contact_steps"]:
+            d.pop("contact_steps")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
@@ -473,8 +478,11 @@ def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[
         projection = principal_components(z[:, :features.z_dim], features.z_components)
         projected = project(z[:, :features.z_dim], projection["mean"], projection["std"], projection["vectors"])
         z = np.concatenate([projected, z[:, features.z_dim:]], axis=1)
-    out = {"mean": z.mean(axis=0).astype(np.float32).tolist(),
-           "std": np.maximum(z.std(axis=0), 1e-3).astype(np.float32).tolist(),
+    mean, std = z.mean(axis=0), np.maximum(z.std(axis=0), 1e-3)
+    fixed = features.fixed_scale() if hasattr(features, "fixed_scale") else np.zeros(len(mean), bool)
+    mean[fixed], std[fixed] = 0.0, 1.0  # parts with their own scale (contact_steps: seconds pressed)
+    out = {"mean": mean.astype(np.float32).tolist(),
+           "std": std.astype(np.float32).tolist(),
            "steps": int(steps), "episodes": episode + 1, "seed": int(seed),
            "actions": "uniform in [-1, 1]^3 x max_displacement"}
     if projection is not None:
@@ -696,7 +704,7 @@ class PolicyRunner:
         self._rng = rng
         if getattr(self.features, "hole_noise_mm", 0):
             self.features.new_episode(rng)
-        if getattr(self.features, "hole_memory", False):  # its own slot: training envs may share the features
+        if getattr(self.features, "stateful", False):  # its own slot: training envs may share the features
             self.features.reset_memory(RUNNER_SLOT)
 
     def action(self, x: np.ndarray) -> np.ndarray:
@@ -718,7 +726,7 @@ class PolicyRunner:
         return np.clip(a, -1.0, 1.0)
 
     def act(self, obs: dict, info: dict) -> np.ndarray:
-        if getattr(self.features, "hole_memory", False):
+        if getattr(self.features, "stateful", False):
             return self.action(self.features.batch([obs], [RUNNER_SLOT])[0]) * self.max_displacement
         return self.action(self.features(obs, info)) * self.max_displacement
 
@@ -911,6 +919,9 @@ def train_policy(encoder, out_dir: str | os.PathLike, config: PolicyConfig, *, r
     if config.with_ft and enc_dir is None:
         raise ValueError("with_ft (--with-ft) applies to a frozen encoder: the privileged state has the F/T mean "
                          "already and the end-to-end baseline sees the F/T window")
+    if config.contact_steps and enc_dir is None:
+        raise ValueError("contact_steps (--contact-steps) applies to a frozen encoder: the privileged state and the "
+                         "end-to-end baseline have no such part")
     if config.z_components and enc_dir is None:
         raise ValueError("z_components (--z-components) applies to a frozen encoder: the privileged state and the "
                          "end-to-end baseline have no z")
