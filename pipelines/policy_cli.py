@@ -39,7 +39,17 @@ alternately in one run after a warm-up; medians of --repeats runs and their rati
 the bare env in the other layouts this machine runs it in (one env in this process, one subprocess env per
 core, two envs per core grouped in a process per core), each timed in the same run, and the TRPO loop
 against the fastest of them (target >= 0.7); with an encoder, its FLOPs per observation and the time they
-take at this core's dense matmul rate, beside the measured ms per observation."""
+take at this core's dense matmul rate, beside the measured ms per observation. --device cuda runs the
+policy, its update and the in-process encoder (one env, or --vec-env dummy) on the GPU; subprocess
+workers encode on their CPU cores."""
+
+BENCH_GPU_DESCRIPTION = """The GPU script: on a machine with CUDA, representation-training samples/s (the reference model and vt's,
+the same batch, resolution and losses) and TRPO-loop steps/s (--envs envs in one process, the encoder, the
+policy and its update on the device), each timed on the CPU and on the GPU in the same run, beside the
+CPU's fastest layout for the loop (two envs per core, grouped); ratios to the CPU. Without --encoder the
+loop runs on an encoder trained here for one epoch on a small dataset collected here (its weights do not
+change its cost). About 3-5 minutes on a 16-core GPU machine. On a machine without CUDA it stops at once
+and says so: no GPU figure is measured there."""
 
 
 
@@ -103,11 +113,12 @@ def cmd_bench_policy(args) -> dict[str, Any]:
 
     result = bench_policy(args.encoder, peg=args.peg, image_size=args.image_size, envs=args.envs, steps=args.steps,
                           repeats=args.repeats, seed=args.seed, max_steps=args.max_steps, threads=args.threads,
-                          vec_env=args.vec_env, fastest_bare=args.fastest_bare)
+                          vec_env=args.vec_env, fastest_bare=args.fastest_bare, device=args.device)
     what = "privileged state" if result["encoder"] is None else f"frozen encoder {result['encoder']}"
     batched = result.get("features_ms_per_obs_batched")
     print(f"bare env    {result['env_steps_per_s']:8.1f} steps/s  ({args.peg}, {result['image_size']} px, "
-          f"{args.envs} env{'s' if args.envs > 1 else ''} in a {result['vec_env']} VecEnv, random actions)")
+          f"{args.envs} env{'s' if args.envs > 1 else ''} in a {result['vec_env']} VecEnv, random actions; "
+          f"the TRPO loop on {result['device']})")
     print(f"TRPO loop   {result['trpo_steps_per_s']:8.1f} steps/s  ({what}; rollout "
           f"{result['rollout_steps_per_s']:.1f} steps/s, update {result['update_seconds']:.2f} s per "
           f"{result['steps_per_run']} steps; features {result['features_ms_per_obs']:.2f} ms/obs one at a time"
@@ -126,6 +137,29 @@ def cmd_bench_policy(args) -> dict[str, Any]:
               f"({result['matmul_gflop_per_s']:.1f} GFLOP/s at {result['threads']} thread"
               f"{'s' if result['threads'] > 1 else ''})")
     result["command"] = "bench policy"
+    return result
+
+
+def cmd_bench_gpu(args) -> dict[str, Any]:
+    import sys
+
+    from vtrl.bench import bench_gpu
+
+    result = bench_gpu(args.encoder, devices=("cpu", args.device), batch_size=args.batch_size,
+                       image_size=args.image_size, steps=args.steps, repeats=args.repeats,
+                       policy_steps=args.policy_steps, envs=args.envs, max_steps=args.max_steps, threads=args.threads,
+                       progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    gpu = args.device
+    print(f"{result['host']['gpu']} beside this machine's CPU ({result['cores']} cores, {result['threads']} torch "
+          f"threads), one run:")
+    print(f"representation training, batch {result['batch_size']}, {result['image_size']} px (samples/s):")
+    for name in ("reference", "vt_default_nchw", "vt_channels_last"):
+        c, g = (result["training"][d]["samples_per_s"][name] for d in ("cpu", gpu))
+        print(f"  {name:18} cpu {c:8.1f}   {gpu} {g:8.1f}   ({g / c:.1f}x)")
+    print(f"TRPO loop (steps/s; encoder: {result['encoder']}):")
+    for layout, r in result["policy_loop"].items():
+        print(f"  {layout:18} {r['trpo_steps_per_s']:8.1f}   (bare env in the same layout {r['env_steps_per_s']:.1f}; "
+              f"{result['policy_loop_vs_first'][layout]:.2f}x the first row)")
     return result
 
 
@@ -323,4 +357,24 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
     b.add_argument("--max-steps", type=positive_int, default=500)
     b.add_argument("--threads", type=positive_int, default=1, help="torch threads (default: 1)")
     b.add_argument("--seed", type=non_negative_int, default=0)
+    b.add_argument("--device", default="cpu", metavar="DEVICE",
+                   help="cpu (default), cuda, cuda:N or auto: where the policy, its update and the in-process "
+                        "encoder run")
     b.set_defaults(func=cmd_bench_policy)
+
+    g = bench_subparsers.add_parser("gpu", parents=[common], description=BENCH_GPU_DESCRIPTION,
+                                    help="the GPU script: training and TRPO-loop speed on the GPU beside the CPU")
+    g.add_argument("--encoder", default=None, metavar="MODEL",
+                   help="representation checkpoint for the TRPO loop (default: one trained here for one epoch)")
+    g.add_argument("--device", default="cuda", metavar="DEVICE", help="the GPU (default: cuda)")
+    g.add_argument("--batch-size", type=positive_int, default=64)
+    g.add_argument("--image-size", type=positive_int, default=128)
+    g.add_argument("--steps", type=positive_int, default=8, help="training steps per timed run (default: 8)")
+    g.add_argument("--repeats", type=positive_int, default=3, help="timed runs of each side (default: 3)")
+    g.add_argument("--policy-steps", type=positive_int, default=1024,
+                   help="env steps per timed TRPO-loop run (default: 1024)")
+    g.add_argument("--envs", type=positive_int, default=8, help="envs in the one-process TRPO loop (default: 8)")
+    g.add_argument("--max-steps", type=positive_int, default=200)
+    g.add_argument("--threads", type=positive_int, default=None,
+                   help="torch threads on the CPU sides (default: all usable cores)")
+    g.set_defaults(func=cmd_bench_gpu)

@@ -188,10 +188,11 @@ def cmd_bench_train(args) -> dict[str, Any]:
     quiet = getattr(args, "quiet", False)
     result = bench_train(args.dataset, batch_size=args.batch_size, image_size=args.image_size, steps=args.steps,
                          repeats=args.repeats, episodes=args.episodes, max_steps=args.max_steps,
-                         progress=None if quiet else (lambda m: print(m, file=sys.stderr)))
+                         progress=None if quiet else (lambda m: print(m, file=sys.stderr)),
+                         device=getattr(args, "device", "cpu"))
     m, lo = result["model"], result["loader"]
     sps, vs, fl, gf = m["samples_per_s"], m["vs_reference"], m["mflop_per_sample"], m["gflop_per_s"]
-    print(f"training step, batch {m['batch_size']}, {m['image_size']} px, {m['threads']} threads "
+    print(f"training step on {m.get('device', 'cpu')}, batch {m['batch_size']}, {m['image_size']} px, {m['threads']} threads "
           f"(medians of {m['repeats']} alternating runs x {m['steps']} steps):")
     print(f"  reference (released layers, NCHW)  {sps['reference']:7.1f} samples/s  {gf['reference']:6.1f} GFLOP/s")
     print(f"  vt, PyTorch default (NCHW)         {sps['vt_default_nchw']:7.1f} samples/s  "
@@ -246,4 +247,7 @@ def add_bench_train(bench_subparsers, common: argparse.ArgumentParser) -> None:
     b.add_argument("--episodes", type=positive_int, default=6, help="temporary dataset: episodes (default: 6)")
     b.add_argument("--max-steps", type=positive_int, default=120,
                    help="temporary dataset: steps per episode (default: 120)")
+    b.add_argument("--device", default="cpu", metavar="DEVICE",
+                   help="cpu (default), cuda, cuda:N or auto: where the models train (the batches start on the "
+                        "host each step, as from a loader); vt bench gpu times both side by side")
     b.set_defaults(func=cmd_bench_train)

@@ -635,6 +635,36 @@ def test_bench_policy_reports_both_rates_and_ratio(encoder_dir, capsys):
     assert "TRPO loop / bare env" in out
 
 
+def test_bench_gpu_sets_each_device_beside_the_first_and_refuses_a_missing_cuda(encoder_dir, capsys):
+    """The GPU script's assembly, run here with the CPU as both devices: training figures and TRPO-loop figures
+    per device and the CPU's grouped layout, each ratio to the first device computed from them. Without
+    CUDA, `vt bench gpu` and `--device cuda` on the other benches stop at once with a message that says so."""
+    import torch
+
+    from vtrl.bench import bench_gpu
+
+    r = bench_gpu(str(encoder_dir), devices=("cpu", "cpu"), batch_size=2, image_size=32, steps=1, repeats=1,
+                  policy_steps=16, envs=2, max_steps=10, threads=1, cpu_layout=(2, "grouped"))
+    assert r["devices"] == ["cpu", "cpu"] and set(r["training"]) == {"cpu"}
+    loops = r["policy_loop"]
+    assert set(loops) == {"cpu 2 dummy", "cpu 2 grouped"}
+    assert loops["cpu 2 dummy"]["device"] == "cpu" and loops["cpu 2 dummy"]["encoder_device"] == "cpu"
+    assert loops["cpu 2 grouped"]["encoder_device"] == "cpu (each worker)"
+    for k, v in loops.items():
+        assert v["trpo_steps_per_s"] > 0
+        assert r["policy_loop_vs_first"][k] == pytest.approx(v["trpo_steps_per_s"] /
+                                                             loops["cpu 2 dummy"]["trpo_steps_per_s"])
+    assert r["training_vs_first"]["cpu"] == {k: pytest.approx(1.0) for k in r["training"]["cpu"]["samples_per_s"]}
+    assert r["training"]["cpu"]["device"] == "cpu" and r["host"]["gpu"] is None
+    if torch.cuda.is_available():
+        return
+    for argv in (["bench", "gpu"], ["bench", "train", "--device", "cuda"],
+                 ["bench", "policy", "--device", "cuda", "--steps", "8"]):
+        assert main(argv + ["--quiet"]) == 2
+        err = capsys.readouterr().err
+        assert "CUDA is not available here" in err, argv
+
+
 def test_push_and_pull_a_policy_through_the_local_store(trained, tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("VT_HOME", str(tmp_path / "home"))
     assert main(["push", str(trained["out"]), "peg-policy@v1", "--json", "--quiet"]) == 0

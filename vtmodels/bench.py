@@ -19,6 +19,10 @@
    cache (what the first epoch pays for decoding).
 
 Runs alternate and medians are reported, so drift on a shared machine hits every variant alike.
+
+``device`` (default cpu; cuda on a GPU machine): where the models train. The batches start on the host, as a
+loader gives them, and every step moves them there (the loss read back each step synchronizes the device);
+the dense bound is the device's own matmul rate. ``vt bench gpu`` runs this on both devices side by side.
 """
 
 from __future__ import annotations
@@ -58,13 +62,15 @@ def _identity_stats(config) -> dict:
 class _Trainer:
     """The trainer's step (vtmodels.train), on a fresh model and Adam."""
 
-    def __init__(self, config, channels_last: bool, stats: dict | None = None, seed: int = 0):
+    def __init__(self, config, channels_last: bool, stats: dict | None = None, seed: int = 0,
+                 device: str | torch.device = "cpu"):
         from vtmodels.model import MultimodalModel
 
         torch.manual_seed(seed)
         self.config = config
         self.channels_last = channels_last
-        self.model = MultimodalModel(config)
+        self.device = torch.device(device)
+        self.model = MultimodalModel(config).to(self.device)
         if channels_last:
             self.model = self.model.to(memory_format=torch.channels_last)
         self.model.train()
@@ -75,7 +81,7 @@ class _Trainer:
         from vtmodels.losses import compute_losses
         from vtmodels.train import prepare_batch
 
-        batch = prepare_batch(raw, self.stats, self.config, channels_last=self.channels_last)
+        batch = prepare_batch(raw, self.stats, self.config, self.device, channels_last=self.channels_last)
         terms = compute_losses(self.model(batch), batch, self.config)
         self.optimizer.zero_grad(set_to_none=True)
         terms["total"].backward()
@@ -135,15 +141,26 @@ def model_flops_per_sample(image_size: int, batch_size: int = 2) -> dict[str, di
             "vt": counts(lambda: vt_model(vt_batch), lambda o: compute_losses(o, vt_batch, config)["total"])}
 
 
-def matmul_gflop_per_s(size: int = 1024, repeats: int = 5) -> float:
-    """The best fp32 rate of a size x size matmul at the current thread count: the machine's dense bound."""
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def matmul_gflop_per_s(size: int = 1024, repeats: int = 5, device: str | torch.device = "cpu") -> float:
+    """The best fp32 rate of a size x size matmul at the current thread count (on a GPU: of the device; TF32
+    as torch is set): the machine's dense bound."""
+    device = torch.device(device)
+    if device.type == "cuda":
+        size = max(size, 4096)  # a 1024 matmul is launch-bound on a GPU
     g = torch.Generator().manual_seed(0)
-    a, b = torch.randn(size, size, generator=g), torch.randn(size, size, generator=g)
+    a, b = (torch.randn(size, size, generator=g).to(device) for _ in range(2))
     a @ b  # warm-up
+    _sync(device)
     best = float("inf")
     for _ in range(repeats):
         started = time.perf_counter()
         a @ b
+        _sync(device)
         best = min(best, time.perf_counter() - started)
     return 2 * size ** 3 / best / 1e9
 
@@ -151,8 +168,16 @@ def matmul_gflop_per_s(size: int = 1024, repeats: int = 5) -> float:
 MODEL_VARIANTS = ("reference", "vt_default_nchw", "vt_channels_last")
 
 
+def bench_device(device: str | None) -> torch.device:
+    """The device a benchmark runs on: cpu, cuda, cuda:N or auto (cuda when there is one); a clear error when
+    CUDA is asked for and not there."""
+    from vtmodels.train import _device
+
+    return _device(device or "cpu")
+
+
 def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, repeats: int = 3,
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                progress: Callable[[str], None] | None = None, device: str | None = "cpu") -> dict[str, Any]:
     """Time the reference model and vt's model in both layouts side by side (see the module docstring).
 
     Keys: ``samples_per_s`` (medians) and ``runs`` (every run's rate) per variant; ``vs_reference``: each vt
@@ -164,11 +189,12 @@ def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, rep
     from vtmodels.model import ModelConfig
     from vtmodels.reference import ReferenceTrainer
 
+    dev = bench_device(device)
     config = ModelConfig(image_size=image_size)
     raw = synthetic_batch(batch_size, image_size)
-    trainers = {"reference": ReferenceTrainer(image_size),
-                "vt_default_nchw": _Trainer(config, channels_last=False),
-                "vt_channels_last": _Trainer(config, channels_last=True)}
+    trainers = {"reference": ReferenceTrainer(image_size, device=dev),
+                "vt_default_nchw": _Trainer(config, channels_last=False, device=dev),
+                "vt_channels_last": _Trainer(config, channels_last=True, device=dev)}
     for t in trainers.values():  # warm-up: first-call allocations and oneDNN primitive creation
         t.step(raw)
         t.step(raw)
@@ -182,9 +208,10 @@ def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, rep
     med = {k: statistics.median(v) for k, v in rates.items()}
     flops = model_flops_per_sample(image_size)
     model_of = {"reference": "reference", "vt_default_nchw": "vt", "vt_channels_last": "vt"}
-    matmul = matmul_gflop_per_s()
+    matmul = matmul_gflop_per_s(device=dev)
     return {"batch_size": batch_size, "image_size": image_size, "steps": steps, "repeats": repeats,
-            "threads": torch.get_num_threads(),
+            "threads": torch.get_num_threads(), "device": str(dev),
+            "device_name": torch.cuda.get_device_name(dev) if dev.type == "cuda" else "cpu",
             "parameters": {"reference": sum(p.numel() for p in trainers["reference"].model.parameters()),
                            "vt": sum(p.numel() for p in trainers["vt_channels_last"].model.parameters())},
             "samples_per_s": med, "runs": rates,
@@ -197,7 +224,7 @@ def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, rep
 
 
 def bench_loader(root: Path, batch_size: int = 64, steps: int = 8, repeats: int = 3, seed: int = 0,
-                 progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                 progress: Callable[[str], None] | None = None, device: str | None = "cpu") -> dict[str, Any]:
     from vtdata.loader import TrainingSamples
     from vtmodels.model import ModelConfig
     from vtmodels.train import _collate, _stats_tensors, epoch_batches, iterate_batches, normalization_stats
@@ -210,7 +237,8 @@ def bench_loader(root: Path, batch_size: int = 64, steps: int = 8, repeats: int 
     batches = [b for b in batches if len(b) == batch_size][:steps]
     if not batches:
         raise ValueError(f"{root} has fewer than {batch_size} frames: use a larger dataset or --batch-size")
-    trainer = _Trainer(config, channels_last=True, stats=stats)
+    dev = bench_device(device)
+    trainer = _Trainer(config, channels_last=dev.type == "cpu", stats=stats, device=dev)
 
     def cold_run() -> tuple[float, int]:
         fresh = TrainingSamples(root, cache_mb=1e6)
@@ -229,6 +257,7 @@ def bench_loader(root: Path, batch_size: int = 64, steps: int = 8, repeats: int 
                 progress(f"loader round {r + 1}/{repeats}: {name} {n / seconds:.1f} samples/s")
     med = {k: statistics.median(v) for k, v in rates.items()}
     return {"dataset": str(root), "frames": len(samples), "image_size": size, "batch_size": batch_size,
+            "device": str(dev),
             "steps": len(batches), "repeats": repeats, "samples_per_s": med, "runs": rates,
             "cold_loader_samples_per_s": cold_n / cold_seconds,
             "loader_over_memory": med["loader"] / med["memory"],
@@ -237,10 +266,11 @@ def bench_loader(root: Path, batch_size: int = 64, steps: int = 8, repeats: int 
 
 def bench_train(dataset=None, *, batch_size: int = 64, image_size: int = 128, steps: int = 8, repeats: int = 3,
                 episodes: int = 6, max_steps: int = 120, seed: int = 0,
-                progress: Callable[[str], None] | None = None) -> dict[str, Any]:
+                progress: Callable[[str], None] | None = None, device: str | None = "cpu") -> dict[str, Any]:
     """Both benchmarks; without `dataset` a temporary one is collected (episodes x max_steps at image_size)."""
     from vtmodels.train import _dataset_path
 
+    bench_device(device)  # before anything is collected: a clear error when CUDA is not here
     tmp = None
     try:
         if dataset is None:
@@ -254,10 +284,10 @@ def bench_train(dataset=None, *, batch_size: int = 64, image_size: int = 128, st
                                   max_steps=max_steps, image_size=image_size), root, workers=2)
         else:
             root = _dataset_path(dataset)[0]
-        model = bench_model(batch_size, image_size, steps, repeats, progress)
-        loader = bench_loader(root, batch_size, steps, repeats, seed, progress)
+        model = bench_model(batch_size, image_size, steps, repeats, progress, device=device)
+        loader = bench_loader(root, batch_size, steps, repeats, seed, progress, device=device)
         return {"command": "bench train", "model": model, "loader": loader, "dataset": str(dataset or "temporary"),
-                "threads": torch.get_num_threads()}
+                "threads": torch.get_num_threads(), "device": model["device"]}
     finally:
         if tmp is not None:
             shutil.rmtree(tmp, ignore_errors=True)

@@ -294,13 +294,15 @@ def reference_losses(out: dict[str, torch.Tensor], batch: dict[str, torch.Tensor
 class ReferenceTrainer:
     """One released-style training step: adapt the batch, forward, the released losses, Adam (lr 1e-4)."""
 
-    def __init__(self, image_size: int = 128, seed: int = 0):
+    def __init__(self, image_size: int = 128, seed: int = 0, device: str | torch.device = "cpu"):
         torch.manual_seed(seed)
-        self.model = ReferenceModel(image_size).train()
+        self.device = torch.device(device)
+        self.model = ReferenceModel(image_size).to(self.device).train()
         self.optimizer = torch.optim.Adam([p for p in self.model.parameters() if p.requires_grad], lr=1e-4)
 
     def step(self, raw: dict[str, torch.Tensor]) -> float:
-        batch = reference_batch(raw)
+        """One step on `raw` (host tensors, as a loader gives them: moved to the trainer's device here)."""
+        batch = {k: v.to(self.device, non_blocking=True) for k, v in reference_batch(raw).items()}
         terms = reference_losses(self.model(batch), batch)
         self.optimizer.zero_grad(set_to_none=True)
         terms["total"].backward()

@@ -14,6 +14,11 @@ Reported: medians of steps/s of each side, their ratio (TRPO loop / bare env), a
 into rollout steps/s and seconds per update, plus the encoder's own ms per observation (timed separately,
 one at a time and, with several envs in a DummyVecEnv, in batches of half the envs as the training VecEnv
 encodes them there).
+
+``device`` (default cpu; cuda on a GPU machine): where the TRPO policy, its update and the in-process
+encoder run (one env, or ``vec_env="dummy"``: the trainer's process encodes every observation there). The
+subprocess layouts' workers encode on their own CPU cores whatever the device. :func:`bench_gpu` (``vt bench
+gpu``) times both devices side by side, with representation training.
 """
 
 from __future__ import annotations
@@ -82,19 +87,24 @@ def bare_layouts(envs: int, vec_env: str, cores: int) -> list[tuple[int, str]]:
 
 def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = None, envs: int = 1,
                  steps: int = 512, repeats: int = 3, seed: int = 0, max_steps: int = 500,
-                 threads: int = 1, vec_env: str = "subproc", fastest_bare: bool = True) -> dict[str, Any]:
+                 threads: int = 1, vec_env: str = "subproc", fastest_bare: bool = True,
+                 device: str = "cpu") -> dict[str, Any]:
     """The TRPO loop against the bare env in the same VecEnv (module docstring), and, with `fastest_bare`,
     against the fastest bare env this machine reaches (bare_layouts, each timed in this run)."""
     import torch
     from sb3_contrib import TRPO
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from vtmodels.bench import bench_device
+
     from .encoded_env import EncoderFeatures, make_features
     from .policy import PolicyConfig, make_cell, make_vec_env, resolve_encoder
 
+    dev = bench_device(device)
     torch.set_num_threads(threads)
     enc_dir, _ = resolve_encoder(encoder)
-    features = make_features(enc_dir)
+    in_process = envs == 1 or vec_env == "dummy"  # the trainer's process encodes (on dev); else each worker, on CPU
+    features = make_features(enc_dir, str(dev) if in_process else "cpu")
     if isinstance(features, EncoderFeatures):
         size = features.config.image_size
         if image_size is not None and image_size != size:
@@ -105,7 +115,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     steps = max(steps, 2 * envs)
     config = PolicyConfig(peg=peg, episodes=1, seed=seed, envs=envs, max_steps=max_steps, image_size=image_size,
                           steps_per_update=steps, batch_size=min(128, steps), threads=threads, eval_episodes=0,
-                          vec_env=vec_env)
+                          vec_env=vec_env, device=str(dev))
     from .policy import with_encoder_sensors
 
     config = with_encoder_sensors(config, features)
@@ -143,7 +153,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         with torch.no_grad():
             flops = count_flops(lambda: features.encoder(one))
         features.encoder.traced = traced
-        matmul = matmul_gflop_per_s()
+        matmul = matmul_gflop_per_s(device=dev if in_process else "cpu")
         fast_ms = 1e3 * flops / (matmul * 1e9)
     if vec_env == "grouped" and isinstance(features, EncoderFeatures) and envs > 1:
         from .vec_grouped import usable_cores
@@ -161,7 +171,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         actions = rng.uniform(-1, 1, (256, envs, 3)) * probe.config.max_displacement
         model = TRPO("MlpPolicy", train_venv, n_steps=config.n_steps, batch_size=config.batch_size,
                      policy_kwargs=dict(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
-                                        log_std_init=config.log_std_init), seed=seed, device="cpu", verbose=0)
+                                        log_std_init=config.log_std_init), seed=seed, device=str(dev), verbose=0)
         marks: dict[str, float] = {}
 
         class Marks(BaseCallback):
@@ -225,6 +235,9 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         "steps_per_run": int(config.n_steps * envs),
         "repeats": repeats,
         "threads": threads,
+        "device": str(dev),
+        "device_name": torch.cuda.get_device_name(dev) if dev.type == "cuda" else "cpu",
+        "encoder_device": (str(dev) if in_process else "cpu (each worker)") if enc_dir is not None else None,
         "vec_env": "dummy" if envs == 1 else vec_env,
         "observation": features.describe() if hasattr(features, "describe") else {"kind": features.kind},
         "encoder": str(enc_dir) if enc_dir is not None else None,
@@ -248,3 +261,89 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
                  "rollout_steps_per_s": rollout_rates, "update_seconds": update_s},
         "target_ratio": 0.75,
     }
+
+
+def bench_gpu(encoder=None, *, devices: tuple[str, ...] = ("cpu", "cuda"), batch_size: int = 64,
+              image_size: int = 128, steps: int = 8, repeats: int = 3, policy_steps: int = 1024, envs: int = 8,
+              max_steps: int = 200, threads: int | None = None, cpu_layout: tuple[int, str] | None = None,
+              progress=None) -> dict[str, Any]:
+    """Representation-training samples/s and TRPO-loop steps/s on each of `devices`, side by side in one run
+    (issue 15's GPU script: ``vt bench gpu``), with the ratios to the first device (the CPU).
+
+    * training: :func:`vtmodels.bench.bench_model` on each device (the reference model and vt's, the same batch,
+      resolution and losses; the batch moves from the host each step);
+    * the TRPO loop: :func:`bench_policy` on each device with `envs` envs in one process (vec_env "dummy": the
+      trainer's process encodes every observation, on the device, and runs the policy and its update there),
+      and once more on the CPU in `cpu_layout` (default: two envs per core, "grouped"), the CPU's fastest
+      layout, so the GPU's loop is set beside the best this machine's cores do without it.
+
+    Without `encoder` the TRPO loop runs on a representation trained here for one epoch on a small dataset
+    collected here (its weights do not change the encoder's cost). `threads`: torch threads for the CPU sides
+    (default: all usable cores)."""
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    import torch
+
+    from vtmodels.bench import bench_device, bench_model
+
+    from .vec_grouped import usable_cores
+
+    if any(str(d).startswith("cuda") for d in devices) and not torch.cuda.is_available():
+        raise ValueError("vt bench gpu times a GPU beside the CPU, and CUDA is not available here: run it on a "
+                         "machine with an NVIDIA GPU and CUDA-enabled torch (no GPU figure is measured on this one)")
+    devs = [bench_device(d) for d in devices]  # a clear error before anything runs
+    cores = usable_cores()
+    threads = threads or cores
+    torch.set_num_threads(threads)
+    say = progress or (lambda _m: None)
+    out: dict[str, Any] = {"command": "bench gpu", "devices": [str(d) for d in devs], "threads": threads,
+                           "cores": cores, "batch_size": batch_size, "image_size": image_size}
+    out["training"] = {}
+    for d in devs:
+        say(f"representation training on {d}")
+        out["training"][str(d)] = bench_model(batch_size, image_size, steps, repeats, device=str(d))
+        torch.set_num_threads(threads)
+    tmp = None
+    try:
+        if encoder is None:
+            from vtdata.collect import CollectConfig, collect
+            from vtmodels.model import ModelConfig
+            from vtmodels.train import TrainConfig, train
+
+            tmp = Path(tempfile.mkdtemp(prefix="vt-bench-gpu-"))
+            say(f"collecting a small dataset ({image_size} px) and training an encoder on it for one epoch")
+            collect(CollectConfig(policy="mixed", pegs=("square",), episodes=4, seed=0, max_steps=60,
+                                  image_size=image_size), tmp / "ds", workers=min(2, cores))
+            train(tmp / "ds", tmp / "enc", TrainConfig(model=ModelConfig(image_size=image_size), epochs=1,
+                                                       batch_size=32), progress=False, device=str(devs[-1]))
+            encoder = tmp / "enc"
+        out["encoder"] = "trained here for one epoch" if tmp is not None else str(encoder)
+        loops = {}
+        for d in devs:
+            say(f"TRPO loop on {d}: {envs} envs in one process")
+            loops[f"{d} {envs} dummy"] = bench_policy(str(encoder), envs=envs, vec_env="dummy", steps=policy_steps,
+                                                     repeats=repeats, max_steps=max_steps, threads=threads,
+                                                     device=str(d), fastest_bare=False)
+        n, kind = cpu_layout or (2 * cores, "grouped")
+        say(f"TRPO loop on cpu: {n} envs, {kind}")
+        loops[f"cpu {n} {kind}"] = bench_policy(str(encoder), envs=n, vec_env=kind, steps=max(policy_steps, 2 * n),
+                                                repeats=repeats, max_steps=max_steps, threads=1, device="cpu",
+                                                fastest_bare=False)
+        out["policy_loop"] = loops
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+        torch.set_num_threads(threads)
+    base = str(devs[0])
+    t0 = out["training"][base]["samples_per_s"]
+    out["training_vs_first"] = {str(d): {k: out["training"][str(d)]["samples_per_s"][k] / t0[k] for k in t0}
+                                for d in devs}
+    first = f"{base} {envs} dummy"
+    out["policy_loop_vs_first"] = {k: v["trpo_steps_per_s"] / loops[first]["trpo_steps_per_s"]
+                                   for k, v in loops.items()}
+    out["host"] = {"cpu_count": os.cpu_count(),
+                   "gpu": next((out["training"][str(d)]["device_name"] for d in devs if d.type == "cuda"), None)}
+    return out
