@@ -464,6 +464,10 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, seed: 2, episodes: 2000}}
   - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  # seed 1's gap between its drawn and its deterministic actions (35 against 14 / 50 without the count)
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1}, config: {<<: *eval, stochastic: true},
+     runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
