@@ -464,6 +464,13 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, seed: 2, episodes: 2000}}
   - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  # seed 1 at 1,000 episodes, with and without the count, its actions drawn
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-s1-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-s1}, config: {<<: *eval, stochastic: true},
+     runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-s1-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-s1}, config: {<<: *eval, stochastic: true},
+     runtime: *workers}
   # seed 1's gap between its drawn and its deterministic actions (35 against 14 / 50 without the count)
   - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1-stochastic, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1}, config: {<<: *eval, stochastic: true},
