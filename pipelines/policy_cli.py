@@ -149,13 +149,13 @@ def cmd_bench_gpu(args) -> dict[str, Any]:
                        image_size=args.image_size, steps=args.steps, repeats=args.repeats,
                        policy_steps=args.policy_steps, envs=args.envs, max_steps=args.max_steps, threads=args.threads,
                        progress=None if args.quiet else (lambda m: print(m, file=sys.stderr)))
-    gpu = args.device
+    cpu, gpu = result["devices"]  # as torch names them ("auto" resolved)
     print(f"{result['host']['gpu']} beside this machine's CPU ({result['cores']} cores, {result['threads']} torch "
           f"threads), one run:")
     print(f"representation training, batch {result['batch_size']}, {result['image_size']} px (samples/s):")
     for name in ("reference", "vt_default_nchw", "vt_channels_last"):
-        c, g = (result["training"][d]["samples_per_s"][name] for d in ("cpu", gpu))
-        print(f"  {name:18} cpu {c:8.1f}   {gpu} {g:8.1f}   ({g / c:.1f}x)")
+        c, g = (result["training"][d]["samples_per_s"][name] for d in (cpu, gpu))
+        print(f"  {name:18} {cpu} {c:8.1f}   {gpu} {g:8.1f}   ({g / c:.1f}x)")
     print(f"TRPO loop (steps/s; encoder: {result['encoder']}):")
     for layout, r in result["policy_loop"].items():
         print(f"  {layout:18} {r['trpo_steps_per_s']:8.1f}   (bare env in the same layout {r['env_steps_per_s']:.1f}; "

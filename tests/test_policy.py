@@ -5,6 +5,7 @@ TRPO budgets (8-step episodes, 16-step updates)."""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 from pathlib import Path
@@ -635,7 +636,7 @@ def test_bench_policy_reports_both_rates_and_ratio(encoder_dir, capsys):
     assert "TRPO loop / bare env" in out
 
 
-def test_bench_gpu_sets_each_device_beside_the_first_and_refuses_a_missing_cuda(encoder_dir, capsys):
+def test_bench_gpu_sets_each_device_beside_the_first_and_refuses_a_missing_cuda(encoder_dir, capsys, monkeypatch):
     """The GPU script's assembly, run here with the CPU as both devices: training figures and TRPO-loop figures
     per device and the CPU's grouped layout, each ratio to the first device computed from them. Without
     CUDA, `vt bench gpu` and `--device cuda` on the other benches stop at once with a message that says so."""
@@ -656,6 +657,17 @@ def test_bench_gpu_sets_each_device_beside_the_first_and_refuses_a_missing_cuda(
                                                              loops["cpu 2 dummy"]["trpo_steps_per_s"])
     assert r["training_vs_first"]["cpu"] == {k: pytest.approx(1.0) for k in r["training"]["cpu"]["samples_per_s"]}
     assert r["training"]["cpu"]["device"] == "cpu" and r["host"]["gpu"] is None
+    import vtrl.bench
+    from pipelines.policy_cli import cmd_bench_gpu
+
+    monkeypatch.setattr(vtrl.bench, "bench_gpu", lambda *a, **k: r)  # the printing, on this run's figures
+    cmd_bench_gpu(argparse.Namespace(encoder=None, device="cpu", batch_size=2, image_size=32, steps=1, repeats=1,
+                                     policy_steps=16, envs=2, max_steps=10, threads=1, quiet=True))
+    out = capsys.readouterr().out
+    c = r["training"]["cpu"]["samples_per_s"]["reference"]
+    assert f"reference          cpu {c:8.1f}   cpu {c:8.1f}   (1.0x)" in out
+    assert "cpu 2 grouped" in out and "x the first row" in out
+    monkeypatch.undo()
     if torch.cuda.is_available():
         return
     for argv in (["bench", "gpu"], ["bench", "train", "--device", "cuda"],
@@ -903,6 +915,16 @@ def test_without_z_keeps_only_what_goes_beside_z(hole_encoder_dir, tmp_path):
         env.close()
 
 
+def _an_encoder_option_checked(option: str, tmp_path) -> None:
+    """A true/false option of the policy's encoder features: absent from the config (its fingerprint) when off,
+    a non-bool refused by name, and refused by name for the privileged state."""
+    assert option not in _tiny().to_dict()
+    with pytest.raises(ValueError, match=f"{option} must be true or false"):
+        _tiny(**{option: 1})
+    with pytest.raises(ValueError, match=f"{option}.*frozen encoder"):
+        train_policy(None, tmp_path / "q", _tiny(**{option: True}), progress=False)
+
+
 def test_with_ft_puts_the_ft_windows_mean_between_the_proprioception_and_the_hole_estimate(hole_encoder_dir, tmp_path):
     """--with-ft: the features hold the F/T window's mean (6) after z and the proprioception and before the hole
     estimate, by hand from the observation's window; a policy with it (and without z) trains, and the loaded
@@ -910,11 +932,7 @@ def test_with_ft_puts_the_ft_windows_mean_between_the_proprioception_and_the_hol
     from vtdata.cell.env import PegInsertionEnv
     from vtrl.encoded_env import EncoderFeatures
 
-    assert "with_ft" not in _tiny().to_dict()
-    with pytest.raises(ValueError, match="with_ft must be true or false"):
-        _tiny(with_ft=1)
-    with pytest.raises(ValueError, match="with_ft.*frozen encoder"):
-        train_policy(None, tmp_path / "q", _tiny(with_ft=True), progress=False)
+    _an_encoder_option_checked("with_ft", tmp_path)
     plain = EncoderFeatures(hole_encoder_dir, proprio=True, hole_estimate=True)
     with_ft = EncoderFeatures(hole_encoder_dir, proprio=True, hole_estimate=True, ft=True)
     only_ft = EncoderFeatures(hole_encoder_dir, z=False, ft=True)
@@ -1241,11 +1259,7 @@ def test_contact_steps_give_the_policy_how_long_it_has_pressed(hole_encoder_dir,
     from vtrl.encoded_env import CONTACT_STEPS_SCALE, EncoderFeatures, FeatureSpec, make_features
 
     assert CONTACT_STEPS_SCALE == 20
-    assert "contact_steps" not in _tiny().to_dict()
-    with pytest.raises(ValueError, match="contact_steps must be true or false"):
-        _tiny(contact_steps=1)
-    with pytest.raises(ValueError, match="contact_steps.*frozen encoder"):
-        train_policy(None, tmp_path / "q", _tiny(contact_steps=True), progress=False)
+    _an_encoder_option_checked("contact_steps", tmp_path)
     plain = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True)
     counted = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True, contact_steps=True)
     assert (plain.dim, counted.dim) == (16 + 13 + 6, 16 + 13 + 6 + 1)

@@ -176,6 +176,11 @@ def bench_device(device: str | None) -> torch.device:
     return _device(device or "cpu")
 
 
+def device_name(device: torch.device) -> str:
+    """The GPU's name for a CUDA device, "cpu" otherwise (what the benchmarks record)."""
+    return torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+
+
 def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, repeats: int = 3,
                 progress: Callable[[str], None] | None = None, device: str | None = "cpu") -> dict[str, Any]:
     """Time the reference model and vt's model in both layouts side by side (see the module docstring).
@@ -211,7 +216,7 @@ def bench_model(batch_size: int = 64, image_size: int = 128, steps: int = 8, rep
     matmul = matmul_gflop_per_s(device=dev)
     return {"batch_size": batch_size, "image_size": image_size, "steps": steps, "repeats": repeats,
             "threads": torch.get_num_threads(), "device": str(dev),
-            "device_name": torch.cuda.get_device_name(dev) if dev.type == "cuda" else "cpu",
+            "device_name": device_name(dev),
             "parameters": {"reference": sum(p.numel() for p in trainers["reference"].model.parameters()),
                            "vt": sum(p.numel() for p in trainers["vt_channels_last"].model.parameters())},
             "samples_per_s": med, "runs": rates,

@@ -95,7 +95,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
     from sb3_contrib import TRPO
     from stable_baselines3.common.callbacks import BaseCallback
 
-    from vtmodels.bench import bench_device
+    from vtmodels.bench import bench_device, device_name
 
     from .encoded_env import EncoderFeatures, make_features
     from .policy import PolicyConfig, make_cell, make_vec_env, resolve_encoder
@@ -236,7 +236,7 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         "repeats": repeats,
         "threads": threads,
         "device": str(dev),
-        "device_name": torch.cuda.get_device_name(dev) if dev.type == "cuda" else "cpu",
+        "device_name": device_name(dev),
         "encoder_device": (str(dev) if in_process else "cpu (each worker)") if enc_dir is not None else None,
         "vec_env": "dummy" if envs == 1 else vec_env,
         "observation": features.describe() if hasattr(features, "describe") else {"kind": features.kind},
@@ -305,7 +305,6 @@ def bench_gpu(encoder=None, *, devices: tuple[str, ...] = ("cpu", "cuda"), batch
     for d in devs:
         say(f"representation training on {d}")
         out["training"][str(d)] = bench_model(batch_size, image_size, steps, repeats, device=str(d))
-        torch.set_num_threads(threads)
     tmp = None
     try:
         if encoder is None:

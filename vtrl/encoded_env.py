@@ -485,45 +485,44 @@ class EncoderFeatures:
             z = np.concatenate([z, proprio], axis=1)
         if self.ft:
             z = np.concatenate([z, windows.astype(np.float32, copy=False).mean(axis=1)], axis=1)
+        counts = None
         if hole is not None:
             hole = hole.detach().cpu().numpy().astype(np.float32, copy=False)
-            if self.memory is not None:
-                hole = self._remembered(windows, proprio[:, :3], hole, slots, starts, ended)
+        if self.stateful:
+            hole, counts = self._per_env_parts(windows, proprio, hole, slots, starts, ended)
+        if hole is not None:
             z = np.concatenate([z, hole], axis=1)
-        if self.counter is not None:
-            z = np.concatenate([z, self._contact_steps(windows, slots, starts, ended)[:, None]], axis=1)
+        if counts is not None:
+            z = np.concatenate([z, counts[:, None]], axis=1)
         if self.normalization is not None and not raw:
             mean, std = self.normalization
             z = np.clip((z - mean) / std, -Z_CLIP, Z_CLIP).astype(np.float32, copy=False)
         return z
 
-    def _remembered(self, windows, tips, hole, slots, starts, ended) -> np.ndarray:
+    def _per_env_parts(self, windows, proprio, hole, slots, starts, ended):
+        """The parts that keep state per env, frame by frame in order: the remembered hole estimate (with
+        hole_memory: replaces the frame's `hole`) and the steps in contact (with contact_steps; else None).
+        One contact test of the F/T windows serves both."""
         from vtmodels.losses import TOUCH_SCALE_M
 
         n = len(windows)
         slots = range(n) if slots is None else slots
         starts = [False] * n if starts is None else starts
-        free = ~ft_contacts(windows)
-        offsets = hole.astype(np.float64) * TOUCH_SCALE_M
-        tips = tips.astype(np.float64)
-        out = np.empty_like(hole)
-        for i, (slot, start) in enumerate(zip(slots, starts)):
-            if start and not ended:
-                self.memory.start(int(slot))
-            out[i] = self.memory.update(int(slot), tips[i], offsets[i], bool(free[i]), ended=ended) / TOUCH_SCALE_M
-        return out
-
-    def _contact_steps(self, windows, slots, starts, ended) -> np.ndarray:
-        n = len(windows)
-        slots = range(n) if slots is None else slots
-        starts = [False] * n if starts is None else starts
         contact = ft_contacts(windows)
-        out = np.empty(n, np.float32)
+        if self.memory is not None:
+            offsets = hole.astype(np.float64) * TOUCH_SCALE_M
+            tips = proprio[:, :3].astype(np.float64)
+            hole = np.empty_like(hole)
+        counts = np.empty(n, np.float32) if self.counter is not None else None
         for i, (slot, start) in enumerate(zip(slots, starts)):
+            slot = int(slot)
             if start and not ended:
-                self.counter.start(int(slot))
-            out[i] = self.counter.update(int(slot), bool(contact[i]), ended=ended) / CONTACT_STEPS_SCALE
-        return out
+                self.reset_memory(slot)
+            if self.memory is not None:
+                hole[i] = self.memory.update(slot, tips[i], offsets[i], not contact[i], ended=ended) / TOUCH_SCALE_M
+            if counts is not None:
+                counts[i] = self.counter.update(slot, bool(contact[i]), ended=ended) / CONTACT_STEPS_SCALE
+        return hole, counts
 
     def describe(self) -> dict[str, Any]:
         out = {"kind": "encoder", "modalities": list(self.modalities), "z_dim": self.z_dim,

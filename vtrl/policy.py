@@ -479,7 +479,7 @@ def z_statistics(features: EncoderFeatures, env, steps: int, seed: int) -> dict[
         projected = project(z[:, :features.z_dim], projection["mean"], projection["std"], projection["vectors"])
         z = np.concatenate([projected, z[:, features.z_dim:]], axis=1)
     mean, std = z.mean(axis=0), np.maximum(z.std(axis=0), 1e-3)
-    fixed = features.fixed_scale() if hasattr(features, "fixed_scale") else np.zeros(len(mean), bool)
+    fixed = features.fixed_scale()
     mean[fixed], std[fixed] = 0.0, 1.0  # parts with their own scale (contact_steps: seconds pressed)
     out = {"mean": mean.astype(np.float32).tolist(),
            "std": std.astype(np.float32).tolist(),
