@@ -475,6 +475,21 @@ stages:
   - {name: eval-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1-stochastic, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-cs-shape100-e2000-s1}, config: {<<: *eval, stochastic: true},
      runtime: *workers}
+  # the count bounded to unit scale, one change from the -cs- rows: 1 - exp(-seconds) (--contact-steps bounded, in
+  # [0, 1)) instead of seconds up to 10, beside standardized inputs; with the count in seconds two seeds of three
+  # learned early to stay off the box
+  - {name: pol-hole-world-128-mem-pc8-ft-cb-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, contact_form: bounded}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cb-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cb-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cb-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, contact_form: bounded, seed: 1}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cb-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cb-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-cb-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, contact_form: bounded, seed: 2}}
+  - {name: eval-hole-world-128-mem-pc8-ft-cb-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-cb-shape100-s2}, config: *eval, runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},

@@ -14,6 +14,8 @@ from pathlib import Path
 from pipelines.argtypes import non_negative_int, number, positive_int
 from typing import Any
 
+CONTACT_FORMS = ("seconds", "bounded")  # vtrl.encoded_env.CONTACT_FORMS, named here so that --help stays light
+
 TRAIN_DESCRIPTION = """\
 Train a TRPO policy (sb3-contrib, MLP 128-128) for peg insertion on top of a frozen representation: each
 observation (RGB-D, F/T, proprioception) is encoded by the encoder into z once per step, and the policy
@@ -85,7 +87,8 @@ def cmd_train_policy(args) -> dict[str, Any]:
         completion_credit=args.completion_credit, hole_noise_mm=args.hole_noise_mm, box_range_mm=args.box_range_mm,
         with_proprio=args.with_proprio, with_hole_estimate=args.with_hole_estimate, shaping=args.shaping,
         hole_memory=args.hole_memory, without_z=args.without_z, with_ft=args.with_ft,
-        z_components=args.z_components, contact_steps=args.contact_steps,
+        z_components=args.z_components, contact_steps=args.contact_steps is not None,
+        contact_form=args.contact_steps or "seconds",
         privileged_without=tuple(p for p in (args.privileged_without or "").split(",") if p),
         eval_every=args.eval_every,
         eval_episodes=args.eval_episodes, threads=args.threads, device=args.device,
@@ -270,11 +273,13 @@ def register(subparsers, common: argparse.ArgumentParser, bench_subparsers=None)
                    help="with a frozen encoder: the policy sees z's K leading principal components instead of all "
                         "of z (fitted, with z's standardization, on the --z-norm-steps frames of random actions); "
                         "0 (default): all of z")
-    p.add_argument("--contact-steps", action="store_true",
+    p.add_argument("--contact-steps", nargs="?", const="seconds", default=None, choices=CONTACT_FORMS,
+                   metavar="FORM",
                    help="with a frozen encoder: the policy also sees how long it has pressed - the frames in a row "
-                        "so far in which the wrist F/T sensor detects contact, in seconds (not standardized; capped "
-                        "at 10 s). A short history: a deterministic policy pressing beside the hole no longer sees "
-                        "the same observation each step")
+                        "so far in which the wrist F/T sensor detects contact. FORM 'seconds' (the default): in "
+                        "seconds, not standardized, capped at 10 s; 'bounded': 1 - exp(-seconds), in [0, 1). A short "
+                        "history: a deterministic policy pressing beside the hole no longer sees the same "
+                        "observation each step")
     p.add_argument("--without-z", action="store_true",
                    help="with --with-proprio, --with-ft and/or --with-hole-estimate: the policy sees only those, not z itself "
                         "(a control: what z's own dimensions add to a policy that has the estimate)")

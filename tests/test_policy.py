@@ -1296,6 +1296,62 @@ def test_contact_steps_give_the_policy_how_long_it_has_pressed(hole_encoder_dir,
     np.testing.assert_allclose(z[:, -1], [0.05, 0.10, 0.15], rtol=1e-6)  # 1, 2, 3 steps: not standardized
 
 
+def test_bounded_contact_steps_are_one_minus_exp_of_the_seconds_pressed(hole_encoder_dir, tmp_path):
+    """--contact-steps bounded: the count is given as 1 - exp(-steps / 20), by hand 0, 0.0488, 0.0952, 0.1393
+    for 0-3 steps and 0.9502 for 60 (three seconds); the rest of the features is unchanged, its scale fixed.
+    The form is in the config only when not "seconds" (the old stages' fingerprints stay), is refused without
+    the count and when unknown, and `vt train-policy --contact-steps [FORM]` parses to it; a trained policy
+    loads with it."""
+    from pipelines import policy_cli
+    from pipelines.cli import build_parser
+    from vtdata.cell.env import PegInsertionEnv
+    from vtrl.encoded_env import CONTACT_FORMS, EncoderFeatures, FeatureSpec, contact_feature, make_features
+
+    assert policy_cli.CONTACT_FORMS == CONTACT_FORMS == ("seconds", "bounded")
+    np.testing.assert_allclose(contact_feature([0, 1, 2, 3, 60], "bounded"),
+                               [0.0, 0.048771, 0.095163, 0.139292, 0.950213], atol=1e-6)
+    np.testing.assert_allclose(contact_feature([0, 1, 60]), [0.0, 0.05, 3.0])
+    seconds = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True, contact_steps=True)
+    bounded = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True, contact_steps=True, contact_form="bounded")
+    assert bounded.describe()["contact_form"] == "bounded" and "contact_form" not in seconds.describe()
+    assert bounded.fixed_scale().tolist() == [False] * 35 + [True]
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+    finally:
+        env.close()
+    free = {**obs, "ft": np.zeros_like(obs["ft"])}
+    pressed = {**obs, "ft": np.zeros_like(obs["ft"])}
+    pressed["ft"][:, 2] = 5.0
+    frames = [free, pressed, pressed, pressed, free, pressed]
+    got = bounded.batch(frames, [2] * 6, [True] + [False] * 5)
+    np.testing.assert_allclose(got[:, -1], [0, 0.048771, 0.095163, 0.139292, 0, 0.048771], atol=1e-6)
+    np.testing.assert_array_equal(got[:, :-1], seconds.batch(frames, [2] * 6, [True] + [False] * 5)[:, :-1])
+    long = bounded.batch([pressed] * 60, [7] * 60, [True] + [False] * 59)
+    assert long[-1, -1] == pytest.approx(0.950213, abs=1e-6) and long[:, -1].max() < 1
+    with pytest.raises(ValueError, match="contact_form 'bounded'.*needs contact_steps"):
+        _tiny(contact_form="bounded")
+    with pytest.raises(ValueError, match="contact_form must be one of seconds, bounded.*'log'"):
+        _tiny(contact_steps=True, contact_form="log")
+    with pytest.raises(ValueError, match="contact_form must be one of"):
+        EncoderFeatures(hole_encoder_dir, contact_steps=True, contact_form="minutes")
+    assert "contact_form" not in _tiny(contact_steps=True).to_dict()
+    parser = build_parser()
+    for given, want in (([], (False, "seconds")), (["--contact-steps"], (True, "seconds")),
+                        (["--contact-steps", "bounded"], (True, "bounded"))):
+        args = parser.parse_args(["train-policy", "--encoder", "x", "--out", "y", "--episodes", "2", *given])
+        assert (args.contact_steps is not None, args.contact_steps or "seconds") == want
+    config = _tiny(episodes=1, envs=2, vec_env="dummy", with_proprio=True, with_ft=True, contact_steps=True,
+                   contact_form="bounded", eval_episodes=0)
+    assert config.to_dict()["contact_form"] == "bounded" and config.feature_options()["contact_form"] == "bounded"
+    assert make_features(FeatureSpec(str(hole_encoder_dir), **config.feature_options())).contact_form == "bounded"
+    train_policy(hole_encoder_dir, tmp_path / "p", config, progress=False)
+    loaded = load_policy(tmp_path / "p")
+    assert loaded.features.contact_form == "bounded"
+    z = loaded.features.batch([pressed] * 2, [0] * 2, [True, False])
+    np.testing.assert_allclose(z[:, -1], [0.048771, 0.095163], atol=1e-6)  # fixed scale: as computed
+
+
 def test_recorded_video_is_h264_yuv420p_with_the_index_first(tmp_path):
     """`vt eval --record` writes what browsers play: H.264 in yuv420p, moov before mdat (mp4v did not play)."""
     import av

@@ -218,6 +218,26 @@ class HoleMemory:
 
 
 CONTACT_STEPS_SCALE = 20  # the contact_steps feature's unit: 20 control steps, one second at 20 Hz
+# contact_form: how the count is given to the policy. "seconds": steps / CONTACT_STEPS_SCALE (0 .. the clip, 10);
+# "bounded": 1 - exp(-steps / CONTACT_STEPS_SCALE), in [0, 1) like the standardized parts' unit scale (0.63 after
+# one second of pressing, 0.95 after three)
+CONTACT_FORMS = ("seconds", "bounded")
+
+
+def contact_feature(steps, form: str = "seconds"):
+    """The contact_steps feature of a count of frames in a row in contact, in the given CONTACT_FORMS form."""
+    if form == "bounded":
+        return 1.0 - np.exp(-np.asarray(steps, np.float64) / CONTACT_STEPS_SCALE)
+    return np.asarray(steps, np.float64) / CONTACT_STEPS_SCALE
+
+
+def check_contact_form(form, contact_steps) -> str:
+    if form not in CONTACT_FORMS:
+        raise ValueError(f"contact_form must be one of {', '.join(CONTACT_FORMS)} (--contact-steps FORM), got {form!r}")
+    if form != "seconds" and not contact_steps:
+        raise ValueError(f"contact_form {form!r} is how the steps in contact are given to the policy: it needs "
+                         f"contact_steps (--contact-steps {form})")
+    return form
 
 
 class ContactCounter:
@@ -321,6 +341,7 @@ class EncoderFeatures:
     steps a unit): a short history that a memoryless policy lacks. It is not standardized (its mean 0 and
     spread 1 are fixed, whatever the random-action frames say, where contact is short), and the clip at
     Z_CLIP caps it at 10 s. Like hole_memory it keeps state per env (:meth:`batch`'s slots and starts).
+    `contact_form` "bounded" gives it as 1 - exp(-seconds) instead, in [0, 1) (:func:`contact_feature`).
 
     The order of the parts: z, proprioception, F/T mean, hole estimate, contact steps (those that are on).
     """
@@ -329,7 +350,7 @@ class EncoderFeatures:
 
     def __init__(self, encoder, device: str = "cpu", normalization: dict | None = None, proprio: bool = False,
                  hole_estimate: bool = False, hole_memory: bool = False, z: bool = True, ft: bool = False,
-                 z_components: int = 0, contact_steps: bool = False):
+                 z_components: int = 0, contact_steps: bool = False, contact_form: str = "seconds"):
         from vtmodels.train import FrozenEncoder
 
         self.with_z = bool(z)
@@ -348,6 +369,7 @@ class EncoderFeatures:
         if not isinstance(contact_steps, (bool, np.bool_)):
             raise ValueError(f"contact_steps (--contact-steps) must be true or false, got {contact_steps!r}")
         self.contact_steps = bool(contact_steps)
+        self.contact_form = check_contact_form(contact_form, self.contact_steps)
         self.counter = ContactCounter() if self.contact_steps else None
         if isinstance(z_components, bool) or not isinstance(z_components, (int, np.integer)) or z_components < 0:
             raise ValueError(f"z_components (--z-components) must be a whole number >= 0, got {z_components!r}")
@@ -513,7 +535,7 @@ class EncoderFeatures:
             offsets = hole.astype(np.float64) * TOUCH_SCALE_M
             tips = proprio[:, :3].astype(np.float64)
             hole = np.empty_like(hole)
-        counts = np.empty(n, np.float32) if self.counter is not None else None
+        counts = np.empty(n, np.int64) if self.counter is not None else None
         for i, (slot, start) in enumerate(zip(slots, starts)):
             slot = int(slot)
             if start and not ended:
@@ -521,7 +543,9 @@ class EncoderFeatures:
             if self.memory is not None:
                 hole[i] = self.memory.update(slot, tips[i], offsets[i], not contact[i], ended=ended) / TOUCH_SCALE_M
             if counts is not None:
-                counts[i] = self.counter.update(slot, bool(contact[i]), ended=ended) / CONTACT_STEPS_SCALE
+                counts[i] = self.counter.update(slot, bool(contact[i]), ended=ended)
+        if counts is not None:
+            counts = contact_feature(counts, self.contact_form).astype(np.float32)
         return hole, counts
 
     def describe(self) -> dict[str, Any]:
@@ -541,6 +565,8 @@ class EncoderFeatures:
             out["z_components"] = self.z_components
         if self.contact_steps:
             out["contact_steps"] = True
+            if self.contact_form != "seconds":
+                out["contact_form"] = self.contact_form
         return out
 
 
@@ -674,11 +700,12 @@ class FeatureSpec(NamedTuple):
     ft: bool = False
     z_components: int = 0
     contact_steps: bool = False
+    contact_form: str = "seconds"
 
 
 def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_estimate: bool = False,
                   hole_memory: bool = False, z: bool = True, ft: bool = False, z_components: int = 0,
-                  contact_steps: bool = False):
+                  contact_steps: bool = False, contact_form: str = "seconds"):
     """EncoderFeatures for a checkpoint directory / FrozenEncoder (with the raw proprioception beside z when
     `proprio`, the encoder's hole estimate when `hole_estimate`, remembered over the episode when
     `hole_memory`), PrivilegedFeatures for None / "none"; an existing feature map (including
@@ -692,10 +719,10 @@ def make_features(encoder, device: str = "cpu", proprio: bool = False, hole_esti
         return encoder
     if isinstance(encoder, tuple):
         spec = FeatureSpec(*encoder)
-        encoder, proprio, hole_estimate, hole_memory, z, ft, z_components, contact_steps = spec
+        encoder, proprio, hole_estimate, hole_memory, z, ft, z_components, contact_steps, contact_form = spec
     return EncoderFeatures(encoder, device, proprio=bool(proprio), hole_estimate=bool(hole_estimate),
                            hole_memory=bool(hole_memory), z=bool(z), ft=bool(ft), z_components=int(z_components),
-                           contact_steps=bool(contact_steps))
+                           contact_steps=bool(contact_steps), contact_form=contact_form)
 
 
 def wrap_features(env: gym.Env, features) -> gym.Env:

@@ -310,7 +310,7 @@ def arm_groups(arms: list[dict]) -> list[dict[str, Any]]:
 # that means "off": an arm's options are those of its policy config that differ from it.
 POLICY_OPTIONS_OFF = {"hole_noise_mm": 0.0, "box_range_mm": None, "shaping": 0.0, "with_proprio": False,
                       "with_hole_estimate": False, "hole_memory": False, "without_z": False, "with_ft": False,
-                      "z_components": 0, "contact_steps": False,
+                      "z_components": 0, "contact_steps": False, "contact_form": "seconds",
                       "log_std_init": -0.5, "completion_credit": True, "privileged_without": []}
 SWEEP_KEYS = ("hole_noise_mm", "box_range_mm")
 
@@ -345,7 +345,8 @@ def _options_text(options: dict) -> str:
     if options.get("with_ft"):
         parts.append(beside + "the F/T window's mean")
     if options.get("contact_steps"):
-        parts.append(beside + "the steps in contact so far")
+        parts.append(beside + "the steps in contact so far"
+                     + (" (bounded: 1 - exp(-seconds))" if options.get("contact_form") == "bounded" else ""))
     if options.get("without_z"):
         parts.append("without z itself")
     if "log_std_init" in options:

@@ -84,7 +84,7 @@ from vtdata.files import set_rng_state as _set_rng_state
 from vtdata.files import sha256 as _sha256
 
 from .encoded_env import (NORMALIZATION_FILE, VEC_ENVS, EncoderFeatures, FeatureSpec, PrivilegedFeatures,
-                          make_features, read_normalization, wrap_features)
+                          check_contact_form, make_features, read_normalization, wrap_features)
 
 FORMAT_VERSION = 1
 KIND = "policy"
@@ -168,6 +168,7 @@ class PolicyConfig:
     with_ft: bool = False  # a frozen encoder: the policy also sees the F/T window's mean (6 numbers)
     z_components: int = 0  # a frozen encoder: the policy sees z's this many leading principal components (0: all z)
     contact_steps: bool = False  # a frozen encoder: the policy also sees how long it has pressed (ContactCounter)
+    contact_form: str = "seconds"  # contact_steps' form: "seconds" or "bounded" (1 - exp(-seconds); CONTACT_FORMS)
     tactile: bool = False  # the cell has tactile pads (set automatically for an encoder that uses them)
     tactile_size: tuple[int, int] = (16, 16)
     eval_every: int = 0
@@ -212,6 +213,7 @@ class PolicyConfig:
             raise ValueError(f"with_ft must be true or false, got {self.with_ft!r}")
         if not isinstance(self.contact_steps, bool):
             raise ValueError(f"contact_steps must be true or false, got {self.contact_steps!r}")
+        check_contact_form(self.contact_form, self.contact_steps)
         if self.without_z and not (self.with_proprio or self.with_hole_estimate or self.with_ft):
             raise ValueError("without_z (--without-z) leaves z out and keeps what goes beside it: it needs "
                              "with_proprio (--with-proprio), with_ft (--with-ft) or with_hole_estimate "
@@ -271,7 +273,8 @@ class PolicyConfig:
         """The encoder feature options, as EncoderFeatures / make_features / FeatureSpec name them."""
         return {"proprio": self.with_proprio, "hole_estimate": self.with_hole_estimate,
                 "hole_memory": self.hole_memory, "z": not self.without_z, "ft": self.with_ft,
-                "z_components": self.z_components, "contact_steps": self.contact_steps}
+                "z_components": self.z_components, "contact_steps": self.contact_steps,
+                "contact_form": self.contact_form}
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -303,6 +306,8 @@ class PolicyConfig:
             d.pop("z_components")
         if not d["contact_steps"]:
             d.pop("contact_steps")
+        if d["contact_form"] == "seconds":
+            d.pop("contact_form")
         if not d["shaping"]:
             d.pop("shaping")
         if self.vec_env == "subproc":  # how envs run changes speed only; the default keeps the old dict
