@@ -272,6 +272,61 @@ def test_grouped_vec_env_gives_each_env_its_own_z_in_any_grouping(encoder_dir, r
         GroupedSubprocVecEnv(fns, workers=4)
 
 
+def test_grouped_workers_act_the_rollouts_as_sb3_acts_them(encoder_dir):
+    """vec_env "grouped" trains with the workers acting the rollouts (vtrl.vec_grouped.worker_acting): each
+    worker runs the whole rollout of its cells with a copy of the policy. On the same cells and seeds (3 cells
+    in 2 workers, episodes of 2 and 3 steps ending inside the rollouts, so the time-limit bootstrap runs), two
+    updates' rollouts fill sb3's buffer as sb3's own loop does, to float rounding: observations, actions,
+    rewards, values, log-probabilities, advantages, returns, starts. The second rollout runs the updated
+    weights (so they reach the workers), the callbacks see the same dones and infos at the same step counts,
+    and sb3's own loop never asks the workers to act."""
+    import functools
+
+    from sb3_contrib import TRPO
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from vtrl.encoded_env import EncoderFeatures
+    from vtrl.vec_grouped import GroupedSubprocVecEnv, worker_acting
+
+    features = EncoderFeatures(encoder_dir)
+    fns = [functools.partial(_small_cell, j, max_steps) for j, max_steps in enumerate((2, 3, 3))]
+    spec = (str(encoder_dir), False, False, False)
+    keys = ("observations", "actions", "rewards", "values", "log_probs", "advantages", "returns", "episode_starts")
+    records = {}
+    for name, algorithm in (("sb3", TRPO), ("workers", worker_acting(TRPO))):
+        venv = GroupedSubprocVecEnv(fns, workers=2, spec=spec, observation_space=features.space)
+        rollouts, steps = [], []
+
+        class Spy(BaseCallback):
+            def _on_step(self) -> bool:
+                steps.append((self.locals["dones"].tolist(), [sorted(i) for i in self.locals["infos"]],
+                              self.model.num_timesteps))
+                return True
+
+            def _on_rollout_end(self) -> None:
+                rollouts.append({k: getattr(self.model.rollout_buffer, k).copy() for k in keys})
+
+        try:
+            model = algorithm("MlpPolicy", venv, n_steps=4, batch_size=6, seed=3, verbose=0)
+            weights = []
+            for _ in range(2):
+                weights.append(_params(model.policy))
+                model.learn(total_timesteps=1, callback=Spy(), reset_num_timesteps=False)
+            records[name] = (rollouts, steps, model.num_timesteps, getattr(venv, "_actor_token", None), weights)
+        finally:
+            venv.close()
+    (ra, sa, na, token_a, wa), (rb, sb, nb, token_b, wb) = records["sb3"], records["workers"]
+    assert token_a is None and token_b is not None  # sb3's loop stepped; worker_acting's workers acted
+    assert na == nb == 24 and len(ra) == len(rb) == 2 and [s[0] for s in sa] == [s[0] for s in sb]
+    assert [s[1:] for s in sa] == [s[1:] for s in sb]  # the same infos' keys at the same step counts
+    assert sum(sum(d) for d, _, _ in sb) >= 6  # episodes ended inside the rollouts (bootstrapped values)
+    assert not torch.equal(wb[0]["action_net.weight"], wb[1]["action_net.weight"])  # the update changed them
+    for a, b in zip(ra, rb):
+        for k in keys:
+            np.testing.assert_allclose(b[k], a[k], rtol=1e-4, atol=1e-4, err_msg=k)
+    assert not np.allclose(ra[0]["actions"], ra[1]["actions"])
+
+
 def test_a_failing_env_in_a_grouped_worker_raises_its_error_and_close_does_not_hang():
     """The third env (second worker) raises on its third step: step raises WorkerError with the env's own
     error, the other worker's answer is read too, and close() ends both workers promptly."""

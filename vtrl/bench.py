@@ -169,7 +169,10 @@ def bench_policy(encoder=None, *, peg: str = "square", image_size: int | None = 
         bare.reset()
         rng = np.random.default_rng(seed)
         actions = rng.uniform(-1, 1, (256, envs, 3)) * probe.config.max_displacement
-        model = TRPO("MlpPolicy", train_venv, n_steps=config.n_steps, batch_size=config.batch_size,
+        from .vec_grouped import GroupedSubprocVecEnv, worker_acting
+
+        algorithm = worker_acting(TRPO) if isinstance(train_venv, GroupedSubprocVecEnv) else TRPO  # as training
+        model = algorithm("MlpPolicy", train_venv, n_steps=config.n_steps, batch_size=config.batch_size,
                      policy_kwargs=dict(net_arch=dict(pi=list(config.net_arch), vf=list(config.net_arch)),
                                         log_std_init=config.log_std_init), seed=seed, device=str(dev), verbose=0)
         marks: dict[str, float] = {}

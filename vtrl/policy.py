@@ -1013,6 +1013,10 @@ def _train(out, config, options, features, enc_dir, identity, stored, eval_env, 
             policy_type, policy_kwargs = "MultiInputPolicy", e2e_kwargs(config.image_size, config.net_arch,
                                                                         config.log_std_init)
             TRPO = EndToEndTRPO
+        from .vec_grouped import GroupedSubprocVecEnv, worker_acting
+
+        if isinstance(venv, GroupedSubprocVecEnv):  # the grouped workers act the rollouts (acts_in_workers)
+            TRPO = worker_acting(TRPO)
         if stored is None:
             model = TRPO(policy_type, venv, learning_rate=config.learning_rate, n_steps=config.n_steps,
                          batch_size=config.batch_size, gamma=config.gamma, gae_lambda=config.gae_lambda,

@@ -51,6 +51,7 @@ def _worker(remote, parent_remote, parent_pid: int, fns_wrapper, spec, threads: 
 
     torch.set_num_threads(threads)
     venv = features = None
+    state: dict[str, Any] = {"obs": None, "policy": None}  # the envs' last (encoded) observation; the actor
 
     def encode(obs, slots=None, starts=None) -> Any:
         if features is None:
@@ -59,20 +60,27 @@ def _worker(remote, parent_remote, parent_pid: int, fns_wrapper, spec, threads: 
             obs = [{k: v[i] for k, v in obs.items()} for i in range(venv.num_envs)]
         return features.batch(list(obs), slots, starts)
 
+    def step(actions):
+        obs, rewards, dones, infos = venv.step(actions)
+        ended = [i for i, info in enumerate(infos) if "terminal_observation" in info]
+        if ended and features is not None:  # each ended episode's last frame, before its env's next begins
+            for i, z in zip(ended, encode([infos[i]["terminal_observation"] for i in ended], ended)):
+                infos[i]["terminal_observation"] = z
+        state["obs"] = encode(obs, None, [bool(d) for d in dones])
+        return state["obs"], rewards, dones, infos, list(venv.reset_infos)
+
     def answer(cmd: str, data) -> Any:
         if cmd == "step":
-            obs, rewards, dones, infos = venv.step(data)
-            ended = [i for i, info in enumerate(infos) if "terminal_observation" in info]
-            if ended and features is not None:  # each ended episode's last frame, before its env's next begins
-                for i, z in zip(ended, encode([infos[i]["terminal_observation"] for i in ended], ended)):
-                    infos[i]["terminal_observation"] = z
-            return encode(obs, None, [bool(d) for d in dones]), rewards, dones, infos, list(venv.reset_infos)
+            return step(data)
+        if cmd == "rollout":
+            return _act_rollout(state, step, data)
         if cmd == "reset":
             seeds, options = data
             venv._seeds = list(seeds)
             venv._options = list(options)
             obs = venv.reset()
-            return encode(obs, None, [True] * venv.num_envs), list(venv.reset_infos)
+            state["obs"] = encode(obs, None, [True] * venv.num_envs)
+            return state["obs"], list(venv.reset_infos)
         if cmd == "spaces":
             return venv.observation_space, venv.action_space, venv.num_envs
         if cmd == "get_attr":
@@ -113,6 +121,57 @@ def _worker(remote, parent_remote, parent_pid: int, fns_wrapper, spec, threads: 
                 remote.send(("error", traceback.format_exc()))
     except (KeyboardInterrupt, EOFError, BrokenPipeError):
         pass
+
+
+def _act_rollout(state: dict, step: Callable, data: dict) -> dict:
+    """A whole rollout of this worker's envs with its copy of the policy (``"rollout"``, see
+    :func:`collect_rollouts_in_workers`): per step the policy's mean, value and log-probability for the last
+    observations, the action mean + noise * std with the trainer's noise (so the draws are sb3's), the envs
+    stepped with the clipped action, and the value of each time-limit terminal observation (sb3's bootstrap)."""
+    import pickle
+
+    import torch
+
+    if data.get("policy") is not None:
+        state["policy"] = pickle.loads(data["policy"])
+        state["policy"].set_training_mode(False)
+    policy = state["policy"]
+    if policy is None:
+        raise RuntimeError("a rollout in a grouped worker needs the policy: the first rollout sends it")
+    with torch.no_grad():
+        policy.load_state_dict({k: torch.from_numpy(v) for k, v in data["weights"].items()})
+    noise, low, high = data["noise"], data["low"], data["high"]
+    steps = len(noise)
+    k = noise.shape[1]
+    obs = np.empty((steps, *np.shape(state["obs"])), np.float32)
+    actions = np.empty(noise.shape, np.float32)
+    values = np.empty((steps, k), np.float32)
+    log_probs = np.empty((steps, k), np.float32)
+    rewards = np.empty((steps, k), np.float32)
+    dones = np.empty((steps, k), bool)
+    terminal_values = np.full((steps, k), np.nan, np.float32)
+    infos, reset_infos = [], []
+    with torch.no_grad():
+        for t in range(steps):
+            obs[t] = state["obs"]
+            features = policy.extract_features(torch.as_tensor(obs[t]))
+            latent_pi, latent_vf = policy.mlp_extractor(features)
+            dist = policy._get_action_dist_from_latent(latent_pi)
+            act = dist.distribution.loc + torch.from_numpy(noise[t]) * dist.distribution.scale  # Normal.rsample
+            values[t] = policy.value_net(latent_vf).reshape(-1).numpy()
+            log_probs[t] = dist.log_prob(act).numpy()
+            actions[t] = act.numpy()
+            _, r, d, info, reset_infos = step(np.clip(actions[t], low, high))
+            rewards[t], dones[t] = r, d
+            for i in np.flatnonzero(d):
+                if info[i].get("terminal_observation") is not None and info[i].get("TimeLimit.truncated", False):
+                    terminal = torch.as_tensor(np.asarray(info[i]["terminal_observation"], np.float32)[None])
+                    terminal_values[t, i] = policy.predict_values(terminal)[0].item()
+            infos.append(info)
+        last_values = policy.predict_values(torch.as_tensor(np.asarray(state["obs"], np.float32))).reshape(-1)
+    return {"obs": obs, "actions": actions, "values": values, "log_probs": log_probs, "rewards": rewards,
+            "dones": dones, "infos": infos, "terminal_values": terminal_values, "new_obs": state["obs"],
+            "last_values": last_values.numpy(), "reset_infos": reset_infos}
 
 
 class GroupedSubprocVecEnv(VecEnv):
@@ -202,6 +261,33 @@ class GroupedSubprocVecEnv(VecEnv):
         self._reset_options()
         return self._stack(obs)
 
+    def rollout(self, policy, noise: np.ndarray, low: np.ndarray, high: np.ndarray) -> dict:
+        """One rollout of ``len(noise)`` steps of every env, acted in the workers by copies of `policy` (an sb3
+        ActorCriticPolicy; its weights are sent each time, the policy itself the first time) with `noise`
+        ((steps, num_envs, action dim), the standard normal draws of its actions): the workers' records joined
+        along the envs (:func:`_act_rollout`)."""
+        import pickle
+
+        weights = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
+        token = (id(policy), tuple((k, v.shape) for k, v in weights.items()))
+        whole = None
+        if getattr(self, "_actor_token", None) != token:
+            import cloudpickle
+
+            whole = cloudpickle.dumps(policy)
+        parts = self._ask([(w, "rollout", {"policy": whole, "weights": weights, "noise": noise[:, group],
+                                           "low": low, "high": high})
+                           for w, group in enumerate(self.groups)])
+        self._actor_token = token
+        out = {}
+        for key in ("obs", "actions", "values", "log_probs", "rewards", "dones", "terminal_values"):
+            out[key] = np.concatenate([p[key] for p in parts], axis=1)
+        out["new_obs"] = np.concatenate([p["new_obs"] for p in parts])
+        out["last_values"] = np.concatenate([p["last_values"] for p in parts])
+        out["infos"] = [[info for p in parts for info in p["infos"][t]] for t in range(len(noise))]
+        self.reset_infos = [info for p in parts for info in p["reset_infos"]]
+        return out
+
     def get_images(self) -> list:
         return [image for group in self._ask([(w, "get_images", None) for w in range(len(self.groups))])
                 for image in group]
@@ -272,3 +358,92 @@ class GroupedSubprocVecEnv(VecEnv):
                 process.join(5)
         for remote in self.remotes:
             remote.close()
+
+
+def acts_in_workers(model, env) -> bool:
+    """Whether `model`'s rollouts can be acted in `env`'s workers: a grouped env of Box observations and an
+    sb3 ActorCriticPolicy with a diagonal Gaussian over Box actions, without state-dependent exploration."""
+    from gymnasium import spaces
+    from stable_baselines3.common.distributions import DiagGaussianDistribution
+    from stable_baselines3.common.policies import ActorCriticPolicy
+
+    policy = model.policy
+    return (isinstance(env, GroupedSubprocVecEnv) and isinstance(env.observation_space, spaces.Box)
+            and isinstance(model.action_space, spaces.Box) and type(policy) is ActorCriticPolicy
+            and isinstance(policy.action_dist, DiagGaussianDistribution) and not model.use_sde
+            and not policy.squash_output and policy.share_features_extractor and str(model.device) == "cpu")
+
+
+def collect_rollouts_in_workers(model, env: GroupedSubprocVecEnv, callback, rollout_buffer,
+                                n_rollout_steps: int) -> bool:
+    """sb3's OnPolicyAlgorithm.collect_rollouts with the acting done in the grouped workers: each worker runs
+    the whole rollout of its envs with a copy of the policy (fixed during a rollout: on-policy), so the trainer
+    no longer computes the policy and waits on the pipes once per step while the cores idle. The action noise
+    is drawn here, step by step, as sb3 draws it (torch's global generator, one (num_envs, action dim) draw a
+    step), so the rollout is sb3's to float rounding (the policy runs on each worker's batch). The callbacks
+    then see each step's locals in order, and the buffer, the time-limit bootstrap, the episode info buffer
+    and the counters are filled as sb3 fills them."""
+    import torch
+
+    model.policy.set_training_mode(False)
+    rollout_buffer.reset()
+    callback.on_rollout_start()
+    shape = (env.num_envs, *model.action_space.shape)
+    noise = np.stack([torch.empty(shape, dtype=torch.float32).normal_().numpy() for _ in range(n_rollout_steps)])
+    low, high = model.action_space.low, model.action_space.high
+    run = env.rollout(model.policy, noise, low, high)
+    n_steps = 0
+    new_obs = dones = None
+    for t in range(n_rollout_steps):
+        actions, rewards, dones, infos = run["actions"][t], run["rewards"][t].copy(), run["dones"][t], run["infos"][t]
+        new_obs = run["obs"][t + 1] if t + 1 < n_rollout_steps else run["new_obs"]
+        clipped_actions = np.clip(actions, low, high)
+        values = torch.from_numpy(run["values"][t]).reshape(-1, 1)
+        log_probs = torch.from_numpy(run["log_probs"][t])
+        model.num_timesteps += env.num_envs
+        callback.update_locals({"self": model, "env": env, "callback": callback, "rollout_buffer": rollout_buffer,
+                                "n_rollout_steps": n_rollout_steps, "n_steps": n_steps, "actions": actions,
+                                "clipped_actions": clipped_actions, "values": values, "log_probs": log_probs,
+                                "new_obs": new_obs, "rewards": rewards, "dones": dones, "infos": infos})
+        if not callback.on_step():
+            return False
+        model._update_info_buffer(infos, dones)
+        n_steps += 1
+        for idx in np.flatnonzero(~np.isnan(run["terminal_values"][t])):
+            rewards[idx] += model.gamma * torch.tensor([run["terminal_values"][t][idx]])  # sb3's float32 sum
+        rollout_buffer.add(model._last_obs, actions, rewards, model._last_episode_starts, values, log_probs)
+        model._last_obs = new_obs
+        model._last_episode_starts = dones
+    values = torch.from_numpy(run["last_values"]).reshape(-1, 1)
+    rollout_buffer.compute_returns_and_advantage(last_values=values, dones=dones)
+    callback.update_locals({"values": values, "dones": dones, "new_obs": new_obs})
+    callback.on_rollout_end()
+    return True
+
+
+def worker_acting(algorithm):
+    """`algorithm` (an sb3 on-policy class: TRPO) whose rollouts are acted in a grouped env's workers where
+    :func:`acts_in_workers` allows (else sb3's own loop)."""
+
+    class WorkerActing(algorithm):
+        def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps):
+            if acts_in_workers(self, env):
+                return collect_rollouts_in_workers(self, env, callback, rollout_buffer, n_rollout_steps)
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+
+        def train(self) -> None:
+            """The update, on every core when the workers act the rollouts: they wait for it (0.154 -> 0.12 s
+            an update of 1,024 steps here with 2 threads instead of 1)."""
+            import torch
+
+            if not acts_in_workers(self, self.env):
+                return super().train()
+            threads = torch.get_num_threads()
+            torch.set_num_threads(max(threads, usable_cores()))
+            try:
+                return super().train()
+            finally:
+                torch.set_num_threads(threads)
+
+    WorkerActing.__name__ = WorkerActing.__qualname__ = f"WorkerActing{algorithm.__name__}"
+    return WorkerActing
