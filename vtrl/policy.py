@@ -646,7 +646,8 @@ def make_vec_env(options: dict[str, Any], features, config: PolicyConfig, starts
       each encoding its own observations with its own copy of the encoder from `encoder_dir`;
     * vec_env "grouped": one spawned worker per core (at most one per env), each stepping its share of the
       cells and encoding their observations as one batch with its copy of the encoder
-      (:class:`vtrl.vec_grouped.GroupedSubprocVecEnv`).
+      (:class:`vtrl.vec_grouped.GroupedSubprocVecEnv`); training acts each rollout in the workers with a copy
+      of the policy (:func:`vtrl.vec_grouped.worker_acting`).
 
     The privileged state and the end-to-end baseline's raw observation are made inside each env."""
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv

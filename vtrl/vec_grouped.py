@@ -9,6 +9,14 @@ after another, as sb3's DummyVecEnv does, and encodes their observations (and te
 batch, so the batch amortizes the encoder's overhead, every core simulates, and the trainer's per-step work
 is shared by all the envs.
 
+Training with it (:func:`worker_acting`, as vt's TRPO does), the workers also act: each runs the whole rollout
+of its envs with a copy of the policy (fixed during an on-policy rollout; its weights are sent at the start of
+each), so the trainer no longer computes the policy and waits on the pipes once per step while the cores idle,
+and the workers never wait for each other within a rollout. The action noise is drawn in the trainer as sb3
+draws it, so the rollout is sb3's to float rounding; the update then runs on every core while the workers
+wait. ``vt bench policy --envs 16 --vec-env grouped``: 0.73-0.77 of the bare cells in the same layout, against
+0.63-0.68 with sb3's loop; with 2 envs 561 steps/s against 436 for sb3's SubprocVecEnv.
+
 z is the one-at-a-time z to float rounding (a batched convolution sums in another order: about 3e-6 of a z
 of scale 7). A worker ends with the trainer (kill -9 included).
 """
