@@ -390,7 +390,8 @@ def collect_rollouts_in_workers(model, env: GroupedSubprocVecEnv, callback, roll
     is drawn here, step by step, as sb3 draws it (torch's global generator, one (num_envs, action dim) draw a
     step), so the rollout is sb3's to float rounding (the policy runs on each worker's batch). The callbacks
     then see each step's locals in order, and the buffer, the time-limit bootstrap, the episode info buffer
-    and the counters are filled as sb3 fills them."""
+    and the counters are filled as sb3 fills them. A callback that stops the rollout stops it after the
+    workers have stepped it whole (those steps are not counted); the next rollout goes on from its end."""
     import torch
 
     model.policy.set_training_mode(False)
@@ -413,13 +414,14 @@ def collect_rollouts_in_workers(model, env: GroupedSubprocVecEnv, callback, roll
                                 "n_rollout_steps": n_rollout_steps, "n_steps": n_steps, "actions": actions,
                                 "clipped_actions": clipped_actions, "values": values, "log_probs": log_probs,
                                 "new_obs": new_obs, "rewards": rewards, "dones": dones, "infos": infos})
-        if not callback.on_step():
+        if not callback.on_step():  # the workers have stepped the whole rollout: the next one goes on from its end
+            model._last_obs, model._last_episode_starts = run["new_obs"], run["dones"][-1]
             return False
         model._update_info_buffer(infos, dones)
         n_steps += 1
         for idx in np.flatnonzero(~np.isnan(run["terminal_values"][t])):
             rewards[idx] += model.gamma * torch.tensor([run["terminal_values"][t][idx]])  # sb3's float32 sum
-        rollout_buffer.add(model._last_obs, actions, rewards, model._last_episode_starts, values, log_probs)
+        rollout_buffer.add(run["obs"][t], actions, rewards, model._last_episode_starts, values, log_probs)
         model._last_obs = new_obs
         model._last_episode_starts = dones
     values = torch.from_numpy(run["last_values"]).reshape(-1, 1)
