@@ -491,6 +491,10 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, contact_steps: true, contact_form: bounded, seed: 2}}
   - {name: eval-hole-world-128-mem-pc8-ft-cb-shape100-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-cb-shape100-s2}, config: *eval, runtime: *workers}
+  # seed 2 at 2,000 episodes, its actions drawn (seed 1: 23 / 50 deterministic, 34 / 50 drawn)
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e2000-s2-stochastic, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e2000-s2}, config: {<<: *eval, stochastic: true},
+     runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
