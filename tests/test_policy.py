@@ -1304,13 +1304,26 @@ def test_contact_counter_counts_frames_in_a_row_in_contact_per_slot():
     assert c.update(0, True) == 1 and c.update(3, False) == 0 and c.update(3, True) == 1
 
 
+def _free_and_pressed() -> tuple[dict, dict]:
+    """One cell observation twice: with an F/T window of zeros (free) and with 5 N down the whole window
+    (in contact, by the labels' 2 N threshold)."""
+    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
+    try:
+        obs, _ = env.reset(seed=5)
+    finally:
+        env.close()
+    free = {**obs, "ft": np.zeros_like(obs["ft"])}
+    pressed = {**obs, "ft": np.zeros_like(obs["ft"])}
+    pressed["ft"][:, 2] = 5.0
+    return free, pressed
+
+
 def test_contact_steps_give_the_policy_how_long_it_has_pressed(hole_encoder_dir, tmp_path):
     """--contact-steps: the features end with one number, the frames in a row in contact (the F/T window over
     2 N), in seconds (20 steps a unit), per slot and reset by an episode's start: pressing on one spot, a
     deterministic policy's input changes each step. Its normalization is fixed (mean 0, spread 1) whatever
     the random-action frames say; a trained policy stores that, loads with the option and rebuilds the
     features from its picklable spec; the privileged state refuses it by name; off, the config is as before."""
-    from vtdata.cell.env import PegInsertionEnv
     from vtrl.encoded_env import CONTACT_STEPS_SCALE, EncoderFeatures, FeatureSpec, make_features
 
     assert CONTACT_STEPS_SCALE == 20
@@ -1320,14 +1333,7 @@ def test_contact_steps_give_the_policy_how_long_it_has_pressed(hole_encoder_dir,
     assert (plain.dim, counted.dim) == (16 + 13 + 6, 16 + 13 + 6 + 1)
     assert counted.describe()["contact_steps"] is True and "contact_steps" not in plain.describe()
     assert counted.fixed_scale().tolist() == [False] * 35 + [True]
-    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
-    try:
-        obs, _ = env.reset(seed=5)
-    finally:
-        env.close()
-    free = {**obs, "ft": np.zeros_like(obs["ft"])}
-    pressed = {**obs, "ft": np.zeros_like(obs["ft"])}
-    pressed["ft"][:, 2] = 5.0  # 5 N down the whole window: in contact
+    free, pressed = _free_and_pressed()
     frames = [free, pressed, pressed, pressed, free, pressed]
     got = counted.batch(frames, [4] * 6, [True] + [False] * 5)
     np.testing.assert_allclose(got[:, -1] * 20, [0, 1, 2, 3, 0, 1])
@@ -1359,7 +1365,6 @@ def test_bounded_contact_steps_are_one_minus_exp_of_the_seconds_pressed(hole_enc
     loads with it."""
     from pipelines import policy_cli
     from pipelines.cli import build_parser
-    from vtdata.cell.env import PegInsertionEnv
     from vtrl.encoded_env import CONTACT_FORMS, EncoderFeatures, FeatureSpec, contact_feature, make_features
 
     assert policy_cli.CONTACT_FORMS == CONTACT_FORMS == ("seconds", "bounded")
@@ -1370,14 +1375,7 @@ def test_bounded_contact_steps_are_one_minus_exp_of_the_seconds_pressed(hole_enc
     bounded = EncoderFeatures(hole_encoder_dir, proprio=True, ft=True, contact_steps=True, contact_form="bounded")
     assert bounded.describe()["contact_form"] == "bounded" and "contact_form" not in seconds.describe()
     assert bounded.fixed_scale().tolist() == [False] * 35 + [True]
-    env = PegInsertionEnv(peg="square", image_size=32, max_steps=8)
-    try:
-        obs, _ = env.reset(seed=5)
-    finally:
-        env.close()
-    free = {**obs, "ft": np.zeros_like(obs["ft"])}
-    pressed = {**obs, "ft": np.zeros_like(obs["ft"])}
-    pressed["ft"][:, 2] = 5.0
+    free, pressed = _free_and_pressed()
     frames = [free, pressed, pressed, pressed, free, pressed]
     got = bounded.batch(frames, [2] * 6, [True] + [False] * 5)
     np.testing.assert_allclose(got[:, -1], [0, 0.048771, 0.095163, 0.139292, 0, 0.048771], atol=1e-6)
