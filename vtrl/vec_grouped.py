@@ -274,8 +274,6 @@ class GroupedSubprocVecEnv(VecEnv):
         ActorCriticPolicy; its weights are sent each time, the policy itself the first time) with `noise`
         ((steps, num_envs, action dim), the standard normal draws of its actions): the workers' records joined
         along the envs (:func:`_act_rollout`)."""
-        import pickle
-
         weights = {k: v.detach().cpu().numpy() for k, v in policy.state_dict().items()}
         token = (id(policy), tuple((k, v.shape) for k, v in weights.items()))
         whole = None
