@@ -511,6 +511,22 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 3000}}
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-e3000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e3000-s2}, config: *eval, runtime: *workers}
+  # the budget, one change: the control trained on to 4,000 episodes (3,000: 22, 44, 42 / 50)
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s0, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-shape100-e3000-s0},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, episodes: 4000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s1, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-shape100-e3000-s1},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1, episodes: 4000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2, kind: train-policy,
+     inputs: {model: repr-hole-world-128, start: pol-hole-world-128-mem-pc8-ft-shape100-e3000-s2},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 4000}}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2}, config: *eval, runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
