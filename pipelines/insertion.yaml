@@ -527,6 +527,50 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 4000}}
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2}, config: *eval, runtime: *workers}
+  # --- the paper's ordering at 128 px (item 2): one representation per modality group, each with the same data,
+  # epochs and world-frame hole head as repr-hole-world-128 (all modalities); each policy sees what its group
+  # gives it beside the robot's own kinematics (the hole estimate is in the world frame): vision only, no F/T;
+  # haptics only, the F/T mean. The same budget as the all-modality `-pc8-ft-` rows (1,000 episodes).
+  - name: repr-vision-world-128
+    kind: train-repr
+    inputs: {dataset: push-128}
+    config:
+      <<: *repr
+      epochs: 3
+      model: {image_size: 128, z_dim: 128, fusion: concat, modalities: [rgb, depth], hole_weight: 1.0, hole_frame: world}
+  - name: repr-haptic-world-128
+    kind: train-repr
+    inputs: {dataset: push-128}
+    config:
+      <<: *repr
+      epochs: 3
+      model: {image_size: 128, z_dim: 128, fusion: concat, modalities: [ft, proprio], hole_weight: 1.0, hole_frame: world}
+  - {name: probe-vision-world-128, kind: probe, inputs: {model: repr-vision-world-128}, config: *probe}
+  - {name: probe-haptic-world-128, kind: probe, inputs: {model: repr-haptic-world-128}, config: *probe}
+  - {name: pol-vision-world-128-mem-pc8-shape100-s0, kind: train-policy, inputs: {model: repr-vision-world-128},
+     config: {<<: *policy128, with_proprio: true, z_components: 8}}
+  - {name: pol-vision-world-128-mem-pc8-shape100-s1, kind: train-policy, inputs: {model: repr-vision-world-128},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 1}}
+  - {name: pol-vision-world-128-mem-pc8-shape100-s2, kind: train-policy, inputs: {model: repr-vision-world-128},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 2}}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-s0, kind: train-policy, inputs: {model: repr-haptic-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8}}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-s1, kind: train-policy, inputs: {model: repr-haptic-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1}}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-s2, kind: train-policy, inputs: {model: repr-haptic-world-128},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-s0, kind: eval, inputs: {policy: pol-vision-world-128-mem-pc8-shape100-s0}, config: *eval,
+     runtime: *workers}
+  - {name: eval-vision-world-128-mem-pc8-shape100-s1, kind: eval, inputs: {policy: pol-vision-world-128-mem-pc8-shape100-s1}, config: *eval,
+     runtime: *workers}
+  - {name: eval-vision-world-128-mem-pc8-shape100-s2, kind: eval, inputs: {policy: pol-vision-world-128-mem-pc8-shape100-s2}, config: *eval,
+     runtime: *workers}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-s0, kind: eval, inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-s0}, config: *eval,
+     runtime: *workers}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-s1, kind: eval, inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-s1}, config: *eval,
+     runtime: *workers}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-s2, kind: eval, inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-s2}, config: *eval,
+     runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
