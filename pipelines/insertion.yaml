@@ -527,6 +527,45 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 4000}}
   - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s2, kind: eval,
      inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2}, config: *eval, runtime: *workers}
+  # --- how far vision carries (item 5): the best policies on z (4,000 episodes) and the privileged policies with
+  # the same shaping, each trained on the default placements, evaluated on the same 50 episodes' seed with the box
+  # fixed at the centre of its range, within +-20 mm and +-50 mm (vt compare: placement_range.png)
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s0-range0, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s0},
+     config: {<<: *eval, box_range_mm: 0}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s0-range20, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s0},
+     config: {<<: *eval, box_range_mm: 20}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s0-range50, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s0},
+     config: {<<: *eval, box_range_mm: 50}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s1-range0, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s1},
+     config: {<<: *eval, box_range_mm: 0}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s1-range20, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s1},
+     config: {<<: *eval, box_range_mm: 20}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s1-range50, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s1},
+     config: {<<: *eval, box_range_mm: 50}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s2-range0, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2},
+     config: {<<: *eval, box_range_mm: 0}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s2-range20, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2},
+     config: {<<: *eval, box_range_mm: 20}, runtime: *workers}
+  - {name: eval-hole-world-128-mem-pc8-ft-shape100-e4000-s2-range50, kind: eval, inputs: {policy: pol-hole-world-128-mem-pc8-ft-shape100-e4000-s2},
+     config: {<<: *eval, box_range_mm: 50}, runtime: *workers}
+  - {name: eval-priv-shape-s0-range0, kind: eval, inputs: {policy: pol-priv-shape-s0},
+     config: {<<: *eval, box_range_mm: 0}, runtime: *workers}
+  - {name: eval-priv-shape-s0-range20, kind: eval, inputs: {policy: pol-priv-shape-s0},
+     config: {<<: *eval, box_range_mm: 20}, runtime: *workers}
+  - {name: eval-priv-shape-s0-range50, kind: eval, inputs: {policy: pol-priv-shape-s0},
+     config: {<<: *eval, box_range_mm: 50}, runtime: *workers}
+  - {name: eval-priv-shape-s1-range0, kind: eval, inputs: {policy: pol-priv-shape-s1},
+     config: {<<: *eval, box_range_mm: 0}, runtime: *workers}
+  - {name: eval-priv-shape-s1-range20, kind: eval, inputs: {policy: pol-priv-shape-s1},
+     config: {<<: *eval, box_range_mm: 20}, runtime: *workers}
+  - {name: eval-priv-shape-s1-range50, kind: eval, inputs: {policy: pol-priv-shape-s1},
+     config: {<<: *eval, box_range_mm: 50}, runtime: *workers}
+  - {name: eval-priv-shape-s2-range0, kind: eval, inputs: {policy: pol-priv-shape-s2},
+     config: {<<: *eval, box_range_mm: 0}, runtime: *workers}
+  - {name: eval-priv-shape-s2-range20, kind: eval, inputs: {policy: pol-priv-shape-s2},
+     config: {<<: *eval, box_range_mm: 20}, runtime: *workers}
+  - {name: eval-priv-shape-s2-range50, kind: eval, inputs: {policy: pol-priv-shape-s2},
+     config: {<<: *eval, box_range_mm: 50}, runtime: *workers}
   # --- the paper's ordering at 128 px (item 2): one representation per modality group, each with the same data,
   # epochs and world-frame hole head as repr-hole-world-128 (all modalities); each policy sees what its group
   # gives it beside the robot's own kinematics (the hole estimate is in the world frame): vision only, no F/T;

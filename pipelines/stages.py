@@ -1080,6 +1080,8 @@ class EvalPolicy(_NeedsModule):
                   "options": options, "episodes": as_dicts(results)}
         if ctx.config.stochastic:
             record["stochastic"] = True
+        if ctx.config.box_range_mm is not None:  # placements other than the policy's own (vt compare's range sweep)
+            record["box_range_mm"] = ctx.config.box_range_mm
         out.write_text(json.dumps(record, indent=2, default=str) + "\n")
         figures = {"episodes": overall["episodes"], "completion_rate": _num(overall["completion_rate"]),
                    "reward_percent": _num(overall["reward_percent_mean"], 1),

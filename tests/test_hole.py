@@ -436,6 +436,37 @@ def test_compare_groups_seeds_and_sweeps_by_hand():
     assert [(v, m) for v, m, _ in ranges["none (privileged state)"]] == [(0.0, 1.0), (999.0, pytest.approx(0.9))]
 
 
+def test_compare_sweeps_the_evaluation_placement_range_over_seeds_by_hand():
+    """Two seeds evaluated on a fixed box and within +-20 mm beside their headline (the default placements):
+    per range the seeds' completions, mean and sample spread; a drawn-action or other-peg evaluation on a range
+    is no point, and a group evaluated only on its own placements has no sweep."""
+    from vtrl.experiments import _condition, arm_groups, eval_range_sweep
+
+    def ev(stage, completed, r=None, stochastic=False, pegs=("square",)):
+        return {"stage": stage, "box_range_mm": r, "stochastic": stochastic, "pegs": list(pegs),
+                "condition": _condition({}, stochastic, r), "overall": {"completion_rate": completed / 50}}
+
+    def arm(stage, seed, completed, evaluations, rep="z"):
+        return {"stage": stage, "seed": seed, "representation": rep, "encoder_stage": rep, "peg": "square",
+                "options": {}, "budget": {"max_steps": 200, "envs": 2},
+                "eval": {"episodes": 50, "completion_rate": completed / 50, "completed": completed,
+                         "inserted": 0, "touched": 50 - completed, "failed": 0},
+                "evaluations": [ev(stage + "-default", completed), *evaluations]}
+
+    arms = [arm("a0", 0, 40, [ev("a0-r0", 50, 0), ev("a0-r20", 45, 20), ev("a0-r20-drawn", 10, 20, True)]),
+            arm("a1", 1, 30, [ev("a1-r0", 48, 0), ev("a1-r20", 35, 20), ev("a1-r0-round", 1, 0, pegs=("round",))]),
+            arm("b0", 0, 20, [], rep="other")]
+    assert _condition({}, False, 0) == "fixed box" and _condition({}, True, 20) == "stochastic actions; box within +-20 mm"
+    [sweep] = eval_range_sweep(arms, arm_groups(arms))
+    assert sweep["stages"] == ["a0", "a1"]
+    got = {p["box_range_mm"]: p for p in sweep["points"]}
+    assert sorted(got) == [0.0, 20.0, 999.0]
+    assert got[0.0]["completion_rates"] == [1.0, 0.96] and got[0.0]["mean"] == pytest.approx(0.98)
+    assert got[20.0]["completion_rates"] == [0.9, 0.7]
+    assert got[20.0]["std"] == pytest.approx(np.std([0.9, 0.7], ddof=1))
+    assert got[999.0]["completion_rates"] == [0.8, 0.6] and got[999.0]["mean"] == pytest.approx(0.7)
+
+
 def test_compare_names_the_parts_a_policy_sees_with_and_without_z():
     """An arm's options text: the parts beside z read "z + ..."; without z they are all the policy sees, so they
     are named alone; the F/T mean and z's principal components are named; options that are off (the config's defaults) are not."""

@@ -518,24 +518,39 @@ def test_compare_tables_every_evaluation_of_a_policy_other_pegs_and_perturbation
          "config": {"episodes": 2, "pegs": ["round"], "cross_peg": True}},
         {"name": "eval-occluded", "kind": "eval", "inputs": {"policy": "train-policy"},
          "config": {"episodes": 2, "occlude": [2, 6]}},
+        {"name": "eval-fixed", "kind": "eval", "inputs": {"policy": "train-policy"},
+         "config": {"episodes": 2, "box_range_mm": 0}},
     ])
     ran = {s["stage"] for s in result["stages"] if s["status"] == "ran"}
-    assert ran == {"eval-round", "eval-occluded"}
+    assert ran == {"eval-round", "eval-occluded", "eval-fixed"}
     out = tmp_path / "cmp"
     data = compare(story.workdir, out)
     [arm] = data["arms"]
     assert arm["eval"]["stage"] == "eval"
     by_stage = {e["stage"]: e for e in arm["evaluations"]}
-    assert set(by_stage) == {"eval", "eval-round", "eval-occluded"}
+    assert set(by_stage) == {"eval", "eval-round", "eval-occluded", "eval-fixed"}
     assert by_stage["eval-round"]["pegs"] == ["round"] and by_stage["eval-round"]["condition"] == "as trained"
     assert by_stage["eval-occluded"]["condition"] == "camera occluded, steps 2-6"
+    # the evaluation's own placement range: named, out of the headline, and a point of the range sweep
+    fixed = json.loads(Path(runner.latest_manifest(story.workdir, "eval-fixed")["output"]["path"]).read_text())
+    assert fixed["box_range_mm"] == 0
+    assert fixed["options"]["box_x_range"][0] == fixed["options"]["box_x_range"][1]  # one placement
+    assert by_stage["eval-fixed"]["condition"] == "fixed box" and by_stage["eval-fixed"]["box_range_mm"] == 0
+    [sweep] = data["placement_range"]
+    assert sweep["stages"] == ["train-policy"]
+    assert [(p["box_range_mm"], p["completion_rates"]) for p in sweep["points"]] == [
+        (0.0, [by_stage["eval-fixed"]["overall"]["completion_rate"]]),
+        (999.0, [arm["eval"]["completion_rate"]])]
+    assert (out / "placement_range.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "## Completion against the evaluation's placement range" in (out / "comparison.md").read_text()
     for e in arm["evaluations"]:
         for counts in e["by_peg"].values():
             assert sum(counts[k] for k in ("completed", "inserted", "touched", "failed")) == counts["episodes"]
     text = (out / "comparison.md").read_text()
     rows = [line for line in text.split("## Every evaluation")[1].splitlines() if line.startswith("| train-policy |")]
-    assert len(rows) == 3
+    assert len(rows) == 4
     assert any("| square | round (unseen) | as trained |" in r for r in rows)
+    assert any("| square | square | fixed box |" in r for r in rows)
     assert any("| square | square | camera occluded, steps 2-6 |" in r for r in rows)
     assert (out / "evaluations.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "evaluations.png" in data["files"]

@@ -25,7 +25,9 @@ hole - linear and MLP maps recover from z on fresh placements).
 
 Arms that differ only in their policy seed are also summarized together (:func:`arm_groups`: mean and
 spread of the completion rate), and when the run varies the privileged state's hole position error or the
-box's placement range, completion against them is tabled and drawn (``sweeps.png``).
+box's placement range, completion against them is tabled and drawn (``sweeps.png``). When trained policies
+are also evaluated on other placement ranges than their own (eval stages with ``box_range_mm``), completion
+against the evaluation's range, per group of seeds, is tabled and drawn (``placement_range.png``).
 """
 
 from __future__ import annotations
@@ -236,8 +238,10 @@ def collect_arms(run_dir: str | Path, spec: str | Path | None = None) -> dict[st
     return {"run_dir": str(run_dir), "run": run, "arms": arms, "hole_estimates": hole_estimates(manifests)}
 
 
-def _condition(options: dict, stochastic: bool = False) -> str:
+def _condition(options: dict, stochastic: bool = False, box_range_mm: float | None = None) -> str:
     parts = ["stochastic actions"] if stochastic else []
+    if box_range_mm is not None:  # the evaluation's own placement range (eval config box_range_mm)
+        parts.append(_range_text(box_range_mm))
     if options.get("occlude"):
         start, end = options["occlude"]
         parts.append(f"camera occluded, steps {start}-{end}")
@@ -253,7 +257,9 @@ def _evaluation(manifest: dict, trained_peg: str) -> dict[str, Any]:
     result = json.loads(Path(manifest["output"]["path"]).read_text(encoding="utf-8"))
     keys = ("episodes", "completion_rate", "reward_percent_mean", *OUTCOME_LABELS)
     return {"stage": manifest["stage"], "seed": result.get("seed"), "trained_peg": trained_peg,
-            "condition": _condition(result.get("options") or {}, bool(result.get("stochastic"))),
+            "condition": _condition(result.get("options") or {}, bool(result.get("stochastic")),
+                                    result.get("box_range_mm")),
+            "box_range_mm": result.get("box_range_mm"), "stochastic": bool(result.get("stochastic")),
             "pegs": list(result["pegs"]),
             "by_peg": {peg: {k: v[k] for k in keys} for peg, v in result["pegs"].items()},
             "overall": {k: result["overall"][k] for k in keys}}
@@ -358,9 +364,47 @@ def _options_text(options: dict) -> str:
     if options.get("hole_noise_mm"):
         parts.append(f"hole position error {options['hole_noise_mm']:g} mm")
     if "box_range_mm" in options:
-        r = options["box_range_mm"]
-        parts.append("fixed box" if r == 0 else f"box within +-{r:g} mm")
+        parts.append(_range_text(options["box_range_mm"]))
     return ", ".join(parts) or "default placements (120 x 240 mm)"
+
+
+def _range_text(r: float) -> str:
+    return "fixed box" if r == 0 else f"box within +-{r:g} mm"
+
+
+DEFAULT_RANGE = 999.0  # the cell's default placements (120 x 240 mm) in the range sweeps
+
+
+def eval_range_sweep(arms: list[dict], groups: list[dict]) -> list[dict[str, Any]]:
+    """Completion against the evaluation's box placement range, for each group of seeds (arm_groups) whose
+    policies were evaluated on other placement ranges than their training one (eval stages with
+    box_range_mm): per range, each seed's completion, their mean and sample spread. The arm's headline
+    evaluation is its own training range (DEFAULT_RANGE: the cell's default). Evaluations with another
+    condition too (drawn actions, perturbations, other pegs) are not points."""
+    by_stage = {a["stage"]: a for a in arms}
+    out = []
+    for g in groups:
+        points: dict[float, list[float]] = {}
+        for stage in g["stages"]:
+            a = by_stage[stage]
+            own = float(a.get("options", {}).get("box_range_mm", DEFAULT_RANGE))
+            if a.get("eval"):
+                points.setdefault(own, []).append(float(a["eval"]["completion_rate"]))
+            for e in a.get("evaluations") or []:
+                r = e.get("box_range_mm")
+                if r is None or e.get("stochastic") or e["condition"] != _condition({}, False, r) \
+                        or e["pegs"] != [a["peg"]]:
+                    continue
+                points.setdefault(float(r), []).append(float(e["overall"]["completion_rate"]))
+        if len(points) < 2:
+            continue
+        budget = f" ({g['episodes_budget']:,} training episodes)" if g.get("episodes_budget") else ""
+        out.append({"label": f"{g['representation']}: {_options_text(g['options'])}{budget}",
+                    "stages": g["stages"],
+                    "points": [{"box_range_mm": r, "completion_rates": v, "mean": float(np.mean(v)),
+                                "std": float(np.std(v, ddof=1)) if len(v) > 1 else None}
+                               for r, v in sorted(points.items())]})
+    return out
 
 
 def _sweep(groups: list[dict], key: str) -> dict[str, list[tuple[float, float, float | None]]]:
@@ -492,6 +536,24 @@ def render_markdown(data: dict[str, Any]) -> str:
                          f"{mm(h.get('xy_error_mm'))} / {mm(h.get('near_xy_error_mm'))} / "
                          f"{mm(h.get('contact_xy_error_mm'))} | {kept} | {mm(r['mlp_xy_error_mm'])} | "
                          f"{mm(r['xy_baseline_mm'])} |")
+    ranges = eval_range_sweep(arms, groups)
+    if ranges:
+        lines += ["", "## Completion against the evaluation's placement range", "",
+                  "The same policies (trained on the placements their options name) evaluated deterministically on "
+                  "boxes placed within +-R mm of the centre of the cell's range (the evaluation's seed, "
+                  "placements none trained on): completion per seed, mean +- spread.", "",
+                  "| policies | " + " | ".join(_range_head(p["box_range_mm"]) for p in _range_columns(ranges))
+                  + " |", "|---|" + "---|" * len(_range_columns(ranges))]
+        for r in ranges:
+            cells = {p["box_range_mm"]: p for p in r["points"]}
+            row = []
+            for c in _range_columns(ranges):
+                p = cells.get(c["box_range_mm"])
+                row.append("-" if p is None else
+                           f"{_pct(p['mean'])}" + ("" if p["std"] is None else f" +- {100 * p['std']:.0f}")
+                           + " (" + ", ".join(_pct(x) for x in p["completion_rates"]) + ")")
+            lines.append(f"| {r['label']} | " + " | ".join(row) + " |")
+        lines += ["", "![completion against the evaluation's placement range](placement_range.png)"]
     for key, title in (("hole_noise_mm", "hole position error (mm, per axis)"),
                        ("box_range_mm", "box placement range (+- mm; 999: the default 120 x 240 mm)")):
         sweep = _sweep(groups, key)
@@ -527,6 +589,15 @@ def render_markdown(data: dict[str, Any]) -> str:
                      f"{(cv.get('git_commit') or '-')[:12]}{' (uncommitted changes)' if cv.get('git_dirty') else ''}"
                      f"{_earlier(a)}; trained in {_num(a.get('train_seconds'), '{:.0f}')} s{_sessions(a)}")
     return "\n".join(lines) + "\n"
+
+
+def _range_columns(ranges: list[dict]) -> list[dict]:
+    values = sorted({p["box_range_mm"] for r in ranges for p in r["points"]})
+    return [{"box_range_mm": v} for v in values]
+
+
+def _range_head(r: float) -> str:
+    return "default (120 x 240 mm)" if r == DEFAULT_RANGE else ("fixed box" if r == 0 else f"+-{r:g} mm")
 
 
 def plot(data: dict[str, Any], out: Path) -> None:
@@ -574,6 +645,25 @@ def plot(data: dict[str, Any], out: Path) -> None:
                 ax.legend(fontsize=7)
         fig.tight_layout()
         atomic_write(out / "sweeps.png", _png(fig))
+
+    ranges = eval_range_sweep(arms, groups)
+    if ranges:
+        fig = Figure(figsize=(7.5, 4.2), dpi=120)
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(1, 1, 1)
+        for r in ranges:
+            xs = [60.0 if p["box_range_mm"] == DEFAULT_RANGE else p["box_range_mm"] for p in r["points"]]
+            ys = [100 * p["mean"] for p in r["points"]]
+            err = [0.0 if p["std"] is None else 100 * p["std"] for p in r["points"]]
+            ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=r["label"])
+        ax.set_xlabel("evaluation placements: box within +- mm of the range's centre (60: the default, 60 x 120)",
+                      fontsize=8)
+        ax.set_ylabel("completed, % of eval episodes (mean +- spread over seeds)", fontsize=8)
+        ax.set_ylim(-2, 102)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
+        fig.tight_layout()
+        atomic_write(out / "placement_range.png", _png(fig))
 
     shown = [a for a in arms if a.get("eval")]
     atomic_write(out / "outcomes.png", _outcome_bars([a["stage"] for a in shown], [a["eval"] for a in shown]))
@@ -633,6 +723,7 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False,
                 done[key] = probe_encoder(encoder_copy, peg=arm["peg"])
             arm["probe_stage"] = done[key]
     data["groups"] = arm_groups(data["arms"])
+    data["placement_range"] = eval_range_sweep(data["arms"], data["groups"])
     from vtdata.provenance import REPOSITORY, code_version, portable_path, require_committed
 
     out = Path(out_dir).expanduser()
@@ -652,5 +743,6 @@ def compare(run_dir: str | Path, out_dir: str | Path, probe: bool = False,
     atomic_write(out / "comparison.md", render_markdown(data).encode("utf-8"))
     slim["files"] = ["comparison.md", "comparison.json", "training_curves.png", "outcomes.png"] \
         + (["evaluations.png"] if _has_more_evaluations(data) else []) \
-        + (["sweeps.png"] if (out / "sweeps.png").is_file() else [])
+        + (["sweeps.png"] if (out / "sweeps.png").is_file() else []) \
+        + (["placement_range.png"] if data["placement_range"] else [])
     return slim
