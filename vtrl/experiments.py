@@ -33,6 +33,7 @@ against the evaluation's range, per group of seeds, is tabled and drawn (``place
 from __future__ import annotations
 
 import json
+import textwrap
 from pathlib import Path
 from typing import Any
 
@@ -655,13 +656,13 @@ def plot(data: dict[str, Any], out: Path) -> None:
             xs = [60.0 if p["box_range_mm"] == DEFAULT_RANGE else p["box_range_mm"] for p in r["points"]]
             ys = [100 * p["mean"] for p in r["points"]]
             err = [0.0 if p["std"] is None else 100 * p["std"] for p in r["points"]]
-            ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=r["label"])
+            ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=textwrap.fill(r["label"], 90))
         ax.set_xlabel("evaluation placements: box within +- mm of the range's centre (60: the default, 60 x 120)",
                       fontsize=8)
         ax.set_ylabel("completed, % of eval episodes (mean +- spread over seeds)", fontsize=8)
         ax.set_ylim(-2, 102)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=6)
+        ax.legend(fontsize=6, loc="lower left")
         fig.tight_layout()
         atomic_write(out / "placement_range.png", _png(fig))
 
