@@ -443,7 +443,7 @@ def test_compare_sweeps_the_evaluation_placement_range_over_seeds_by_hand():
     from vtrl.experiments import _condition, arm_groups, eval_range_sweep
 
     def ev(stage, completed, r=None, stochastic=False, pegs=("square",)):
-        return {"stage": stage, "box_range_mm": r, "stochastic": stochastic, "pegs": list(pegs),
+        return {"stage": stage, "box_range_mm": r, "pegs": list(pegs),
                 "condition": _condition({}, stochastic, r), "overall": {"completion_rate": completed / 50}}
 
     def arm(stage, seed, completed, evaluations, rep="z"):

@@ -260,7 +260,7 @@ def _evaluation(manifest: dict, trained_peg: str) -> dict[str, Any]:
     return {"stage": manifest["stage"], "seed": result.get("seed"), "trained_peg": trained_peg,
             "condition": _condition(result.get("options") or {}, bool(result.get("stochastic")),
                                     result.get("box_range_mm")),
-            "box_range_mm": result.get("box_range_mm"), "stochastic": bool(result.get("stochastic")),
+            "box_range_mm": result.get("box_range_mm"),
             "pegs": list(result["pegs"]),
             "by_peg": {peg: {k: v[k] for k in keys} for peg, v in result["pegs"].items()},
             "overall": {k: result["overall"][k] for k in keys}}
@@ -393,8 +393,7 @@ def eval_range_sweep(arms: list[dict], groups: list[dict]) -> list[dict[str, Any
                 points.setdefault(own, []).append(float(a["eval"]["completion_rate"]))
             for e in a.get("evaluations") or []:
                 r = e.get("box_range_mm")
-                if r is None or e.get("stochastic") or e["condition"] != _condition({}, False, r) \
-                        or e["pegs"] != [a["peg"]]:
+                if r is None or e["condition"] != _condition({}, False, r) or e["pegs"] != [a["peg"]]:
                     continue
                 points.setdefault(float(r), []).append(float(e["overall"]["completion_rate"]))
         if len(points) < 2:
@@ -418,7 +417,7 @@ def _sweep(groups: list[dict], key: str) -> dict[str, list[tuple[float, float, f
             continue
         if any(k != key for k in g["options"]):  # another option on: not a point of this sweep
             continue
-        value = g["options"].get(key, 0.0 if key == "hole_noise_mm" else 999.0)
+        value = g["options"].get(key, 0.0 if key == "hole_noise_mm" else DEFAULT_RANGE)
         out.setdefault(g["representation"], []).append((float(value), g["completion_mean"], g["completion_std"]))
     return {k: sorted(v) for k, v in out.items()}
 
@@ -537,19 +536,20 @@ def render_markdown(data: dict[str, Any]) -> str:
                          f"{mm(h.get('xy_error_mm'))} / {mm(h.get('near_xy_error_mm'))} / "
                          f"{mm(h.get('contact_xy_error_mm'))} | {kept} | {mm(r['mlp_xy_error_mm'])} | "
                          f"{mm(r['xy_baseline_mm'])} |")
-    ranges = eval_range_sweep(arms, groups)
+    ranges = data.get("placement_range") or eval_range_sweep(arms, groups)
     if ranges:
+        columns = sorted({p["box_range_mm"] for r in ranges for p in r["points"]})
         lines += ["", "## Completion against the evaluation's placement range", "",
                   "The same policies (trained on the placements their options name) evaluated deterministically on "
                   "boxes placed within +-R mm of the centre of the cell's range (the evaluation's seed, "
                   "placements none trained on): completion per seed, mean +- spread.", "",
-                  "| policies | " + " | ".join(_range_head(p["box_range_mm"]) for p in _range_columns(ranges))
-                  + " |", "|---|" + "---|" * len(_range_columns(ranges))]
+                  "| policies | " + " | ".join(_range_head(v) for v in columns) + " |",
+                  "|---|" + "---|" * len(columns)]
         for r in ranges:
             cells = {p["box_range_mm"]: p for p in r["points"]}
             row = []
-            for c in _range_columns(ranges):
-                p = cells.get(c["box_range_mm"])
+            for v in columns:
+                p = cells.get(v)
                 row.append("-" if p is None else
                            f"{_pct(p['mean'])}" + ("" if p["std"] is None else f" +- {100 * p['std']:.0f}")
                            + " (" + ", ".join(_pct(x) for x in p["completion_rates"]) + ")")
@@ -592,13 +592,8 @@ def render_markdown(data: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _range_columns(ranges: list[dict]) -> list[dict]:
-    values = sorted({p["box_range_mm"] for r in ranges for p in r["points"]})
-    return [{"box_range_mm": v} for v in values]
-
-
 def _range_head(r: float) -> str:
-    return "default (120 x 240 mm)" if r == DEFAULT_RANGE else ("fixed box" if r == 0 else f"+-{r:g} mm")
+    return "default (120 x 240 mm)" if r == DEFAULT_RANGE else _range_text(r)
 
 
 def plot(data: dict[str, Any], out: Path) -> None:
@@ -634,7 +629,7 @@ def plot(data: dict[str, Any], out: Path) -> None:
                                           ("hole_noise_mm", "error in the hole's position, mm per axis"))):
             ax = fig.add_subplot(1, 2, i + 1)
             for rep, pts in sweeps[key].items():
-                xs = [60.0 if v == 999.0 else v for v, _, _ in pts]  # the default range drawn at its x half-width
+                xs = [60.0 if v == DEFAULT_RANGE else v for v, _, _ in pts]  # the default range drawn at its x half-width
                 ys = [100 * m for _, m, _ in pts]
                 err = [0.0 if e is None else 100 * e for _, _, e in pts]
                 ax.errorbar(xs, ys, yerr=err, marker="o", capsize=3, label=rep)
@@ -647,7 +642,7 @@ def plot(data: dict[str, Any], out: Path) -> None:
         fig.tight_layout()
         atomic_write(out / "sweeps.png", _png(fig))
 
-    ranges = eval_range_sweep(arms, groups)
+    ranges = data.get("placement_range") or eval_range_sweep(arms, groups)
     if ranges:
         fig = Figure(figsize=(7.5, 4.2), dpi=120)
         FigureCanvasAgg(fig)
