@@ -610,6 +610,98 @@ stages:
      runtime: *workers}
   - {name: eval-haptic-world-128-mem-pc8-ft-shape100-s2, kind: eval, inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-s2}, config: *eval,
      runtime: *workers}
+  # the ordering at the budget where all modalities pass the bar, one change from the 1,000-episode rows: each
+  # modality group's policies trained on, 1,000 episodes at a time, as the all-modality -e2000- ... -e4000- rows were
+  - {name: pol-vision-world-128-mem-pc8-shape100-e2000-s0, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-s0},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, episodes: 2000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e2000-s0, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e2000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e2000-s1, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-s1},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 1, episodes: 2000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e2000-s1, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e2000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e2000-s2, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-s2},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 2, episodes: 2000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e2000-s2, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s0, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-s0},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, episodes: 2000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e2000-s0, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s1, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-s1},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1, episodes: 2000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e2000-s1, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s2, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-s2},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 2000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e2000-s2, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s2}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e3000-s0, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-e2000-s0},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, episodes: 3000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e3000-s0, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e3000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e3000-s1, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-e2000-s1},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 1, episodes: 3000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e3000-s1, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e3000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e3000-s2, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-e2000-s2},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 2, episodes: 3000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e3000-s2, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e3000-s2}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s0, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s0},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, episodes: 3000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e3000-s0, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s1, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s1},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1, episodes: 3000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e3000-s1, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s2, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-e2000-s2},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 3000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e3000-s2, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s2}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e4000-s0, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-e3000-s0},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, episodes: 4000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e4000-s0, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e4000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e4000-s1, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-e3000-s1},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 1, episodes: 4000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e4000-s1, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e4000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-vision-world-128-mem-pc8-shape100-e4000-s2, kind: train-policy,
+     inputs: {model: repr-vision-world-128, start: pol-vision-world-128-mem-pc8-shape100-e3000-s2},
+     config: {<<: *policy128, with_proprio: true, z_components: 8, seed: 2, episodes: 4000}}
+  - {name: eval-vision-world-128-mem-pc8-shape100-e4000-s2, kind: eval,
+     inputs: {policy: pol-vision-world-128-mem-pc8-shape100-e4000-s2}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s0, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s0},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, episodes: 4000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e4000-s0, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s0}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s1, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s1},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 1, episodes: 4000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e4000-s1, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s1}, config: *eval, runtime: *workers}
+  - {name: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s2, kind: train-policy,
+     inputs: {model: repr-haptic-world-128, start: pol-haptic-world-128-mem-pc8-ft-shape100-e3000-s2},
+     config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 4000}}
+  - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e4000-s2, kind: eval,
+     inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s2}, config: *eval, runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
