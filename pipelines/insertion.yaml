@@ -702,6 +702,32 @@ stages:
      config: {<<: *policy128, with_proprio: true, with_ft: true, z_components: 8, seed: 2, episodes: 4000}}
   - {name: eval-haptic-world-128-mem-pc8-ft-shape100-e4000-s2, kind: eval,
      inputs: {policy: pol-haptic-world-128-mem-pc8-ft-shape100-e4000-s2}, config: *eval, runtime: *workers}
+  # the baseline row at 128 px (item 3): the paper's model and objectives unchanged (no hole head) on the same data
+  # and epochs as repr-hole-world-128; its policies see z's 8 components, the proprioception and the F/T mean (no
+  # hole estimate: the paper's model has none), the -pc8-ft- rows' budget
+  - name: repr-paper-128
+    kind: train-repr
+    inputs: {dataset: push-128}
+    config:
+      <<: *repr
+      epochs: 3
+      model: {image_size: 128, z_dim: 128, fusion: concat, modalities: [rgb, depth, ft, proprio]}
+  - {name: probe-paper-128, kind: probe, inputs: {model: repr-paper-128}, config: *probe}
+  - {name: pol-paper-128-pc8-ft-shape100-s0, kind: train-policy, inputs: {model: repr-paper-128},
+     config: {<<: *policy128, with_hole_estimate: false, hole_memory: false, with_proprio: true, with_ft: true,
+              z_components: 8}}
+  - {name: eval-paper-128-pc8-ft-shape100-s0, kind: eval, inputs: {policy: pol-paper-128-pc8-ft-shape100-s0},
+     config: *eval, runtime: *workers}
+  - {name: pol-paper-128-pc8-ft-shape100-s1, kind: train-policy, inputs: {model: repr-paper-128},
+     config: {<<: *policy128, with_hole_estimate: false, hole_memory: false, with_proprio: true, with_ft: true,
+              z_components: 8, seed: 1}}
+  - {name: eval-paper-128-pc8-ft-shape100-s1, kind: eval, inputs: {policy: pol-paper-128-pc8-ft-shape100-s1},
+     config: *eval, runtime: *workers}
+  - {name: pol-paper-128-pc8-ft-shape100-s2, kind: train-policy, inputs: {model: repr-paper-128},
+     config: {<<: *policy128, with_hole_estimate: false, hole_memory: false, with_proprio: true, with_ft: true,
+              z_components: 8, seed: 2}}
+  - {name: eval-paper-128-pc8-ft-shape100-s2, kind: eval, inputs: {policy: pol-paper-128-pc8-ft-shape100-s2},
+     config: *eval, runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
