@@ -536,7 +536,7 @@ def render_markdown(data: dict[str, Any]) -> str:
                          f"{mm(h.get('xy_error_mm'))} / {mm(h.get('near_xy_error_mm'))} / "
                          f"{mm(h.get('contact_xy_error_mm'))} | {kept} | {mm(r['mlp_xy_error_mm'])} | "
                          f"{mm(r['xy_baseline_mm'])} |")
-    ranges = data.get("placement_range") or eval_range_sweep(arms, groups)
+    ranges = data["placement_range"]  # computed once, in compare
     if ranges:
         columns = sorted({p["box_range_mm"] for r in ranges for p in r["points"]})
         lines += ["", "## Completion against the evaluation's placement range", "",
@@ -642,7 +642,7 @@ def plot(data: dict[str, Any], out: Path) -> None:
         fig.tight_layout()
         atomic_write(out / "sweeps.png", _png(fig))
 
-    ranges = data.get("placement_range") or eval_range_sweep(arms, groups)
+    ranges = data["placement_range"]  # computed once, in compare
     if ranges:
         fig = Figure(figsize=(7.5, 4.2), dpi=120)
         FigureCanvasAgg(fig)
