@@ -728,6 +728,24 @@ stages:
               z_components: 8, seed: 2}}
   - {name: eval-paper-128-pc8-ft-shape100-s2, kind: eval, inputs: {policy: pol-paper-128-pc8-ft-shape100-s2},
      config: *eval, runtime: *workers}
+  # the hole head's share through z alone, one change from the all-modality -pc8-ft- rows (and from the paper-model
+  # rows above by the encoder only): the policy sees z's 8 components, the proprioception and the F/T mean of
+  # repr-hole-world-128, without the head's estimate
+  - {name: pol-hole-world-128-noest-pc8-ft-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_hole_estimate: false, hole_memory: false, with_proprio: true, with_ft: true,
+              z_components: 8}}
+  - {name: eval-hole-world-128-noest-pc8-ft-shape100-s0, kind: eval,
+     inputs: {policy: pol-hole-world-128-noest-pc8-ft-shape100-s0}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-noest-pc8-ft-shape100-s1, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_hole_estimate: false, hole_memory: false, with_proprio: true, with_ft: true,
+              z_components: 8, seed: 1}}
+  - {name: eval-hole-world-128-noest-pc8-ft-shape100-s1, kind: eval,
+     inputs: {policy: pol-hole-world-128-noest-pc8-ft-shape100-s1}, config: *eval, runtime: *workers}
+  - {name: pol-hole-world-128-noest-pc8-ft-shape100-s2, kind: train-policy, inputs: {model: repr-hole-world-128},
+     config: {<<: *policy128, with_hole_estimate: false, hole_memory: false, with_proprio: true, with_ft: true,
+              z_components: 8, seed: 2}}
+  - {name: eval-hole-world-128-noest-pc8-ft-shape100-s2, kind: eval,
+     inputs: {policy: pol-hole-world-128-noest-pc8-ft-shape100-s2}, config: *eval, runtime: *workers}
   # the other lead on the fixed point, one change from the pc8 rows: less exploration noise from the start (log std
   # -1.5 instead of -0.5), so that the policy learns to search with its mean rather than by its noise
   - {name: pol-hole-world-128-mem-pc8-ft-lowstd-shape100-s0, kind: train-policy, inputs: {model: repr-hole-world-128},
