@@ -601,22 +601,24 @@ def plot(data: dict[str, Any], out: Path) -> None:
     from matplotlib.figure import Figure
 
     arms = data["arms"]
-    fig = Figure(figsize=(7.5, 4.2), dpi=120)
+    curves = [a for a in arms if len(a["curve"])]
+    # the legend goes under the axes and the figure grows with it, so that many arms do not cover or squash the plot;
+    # the line style changes every 10 curves, where the colour cycle repeats
+    fig = Figure(figsize=(7.5, 4.2 + 0.13 * len(curves)), dpi=120, layout="constrained")
     FigureCanvasAgg(fig)
     ax = fig.add_subplot(1, 1, 1)
-    for a in arms:
+    for i, a in enumerate(curves):
         r = np.asarray(a["curve"], float)
-        if r.size == 0:
-            continue
         k = min(WINDOW, r.size)
         smooth = np.convolve(r, np.ones(k) / k, mode="valid")
-        ax.plot(np.arange(k, r.size + 1), smooth, label=f"{a['stage']}: {a['representation']}")
+        ax.plot(np.arange(k, r.size + 1), smooth, linestyle=("-", "--", ":", "-.")[i // 10 % 4],
+                label=f"{a['stage']}: {a['representation']}")
     ax.set_xlabel("training episode")
     ax.set_ylabel(f"reward, % of maximum (mean of {WINDOW})")
     ax.set_title(f"{data['run'].get('spec') or ''}: TRPO training curves")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
-    fig.tight_layout()
+    if curves:
+        fig.legend(loc="outside lower center", fontsize=6)
     buf = _png(fig)
     atomic_write(out / "training_curves.png", buf)
 
